@@ -1,0 +1,216 @@
+"""The device interfaces that the collector drives, whatever backend sits behind them.
+
+A backend (the PyBullet simulation, a Dynamixel gripper, FORTE fingers, ...) implements these; the collector only
+ever sees these types, so the same protocol code runs on the simulation and on hardware.
+
+Conventions: gaps and heights in millimetres, forces in newtons, speeds in mm/s, times in seconds. Every
+``read_*`` returns the latest value the backend has; none of them blocks for long.
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PhysicalObject:
+    """What a rig needs to know of the object it is about to grasp.
+
+    shape is "box" (size_mm = [x, y, z]), "cylinder" ([diameter, height]) or "sphere" ([diameter]); the grasp
+    closes along x. friction is the Coulomb coefficient against the pads. rgba colours it in a simulation.
+    """
+
+    object_id: str
+    shape: str
+    size_mm: tuple[float, ...]
+    mass_g: float
+    friction: float
+    rgba: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
+
+    @property
+    def grasp_width_mm(self) -> float:
+        """The object's width between the fingers (along the closing axis)."""
+        return float(self.size_mm[0])
+
+    @property
+    def height_mm(self) -> float:
+        """The object's height standing on the table."""
+        if self.shape == "box":
+            return float(self.size_mm[2])
+        if self.shape == "cylinder":
+            return float(self.size_mm[1])
+        return float(self.size_mm[0])
+
+
+@dataclass(frozen=True)
+class TactileReading:
+    """One sample of both tactile fingers.
+
+    finger_forces_n: the contact normal force on each finger (left, right), after zeroing.
+    slip: whether the sensor sees the object slipping now.
+    t_s: the device's timestamp of the sample (the rig clock where the device has none).
+    """
+
+    finger_forces_n: tuple[float, float]
+    slip: bool
+    t_s: float
+
+    @property
+    def grasp_force_n(self) -> float:
+        """The grasp force: the sum of both fingers' normal forces."""
+        return self.finger_forces_n[0] + self.finger_forces_n[1]
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What a device says about itself, for logs and the rig description."""
+
+    kind: str
+    backend: str
+    model: str
+    details: dict[str, str] = field(default_factory=dict)
+
+
+class Device(abc.ABC):
+    """Common base: every device can describe itself and be shut down (safe to call twice)."""
+
+    @abc.abstractmethod
+    def info(self) -> DeviceInfo:
+        """Describe the device (model, backend, settings)."""
+
+    def shutdown(self) -> None:
+        """Release the device and leave it safe (torque off, streams closed). Safe to call more than once."""
+
+
+class Gripper(Device):
+    """A parallel gripper commanded by the gap between its fingers."""
+
+    @property
+    @abc.abstractmethod
+    def open_gap_mm(self) -> float:
+        """The gap with the fingers fully open."""
+
+    @property
+    @abc.abstractmethod
+    def min_gap_mm(self) -> float:
+        """The smallest gap the gripper can be commanded to."""
+
+    @abc.abstractmethod
+    def command_gap(self, gap_mm: float) -> None:
+        """Set the target gap. The backend moves toward it at its own speed and never past its force ceiling."""
+
+    @abc.abstractmethod
+    def read_gap_mm(self) -> float:
+        """The measured gap now."""
+
+
+class TactileSensor(Device):
+    """A pair of tactile fingers reporting per-finger normal force and slip."""
+
+    @abc.abstractmethod
+    def zero(self) -> None:
+        """Take the current reading as the no-load baseline (call with the fingers open and free)."""
+
+    @abc.abstractmethod
+    def read(self) -> TactileReading:
+        """The latest sample. Raises a DeviceError when the stream has stalled rather than serve stale data."""
+
+
+class Camera(Device):
+    """A wrist camera that takes the pre-grasp image."""
+
+    @abc.abstractmethod
+    def capture(self) -> np.ndarray:
+        """One RGB image as a (height, width, 3) uint8 array."""
+
+
+class Arm(Device):
+    """The arm that makes the vertical lift. Heights are relative to the grasp pose (0 at the start of a trial)."""
+
+    @abc.abstractmethod
+    def move_to_height(self, height_mm: float, speed_mm_s: float) -> None:
+        """Start moving vertically to height_mm at speed_mm_s; returns at once."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Stop moving now and hold the current height."""
+
+    @abc.abstractmethod
+    def read_height_mm(self) -> float:
+        """The measured height now."""
+
+
+class Clock(abc.ABC):
+    """The rig's clock: the protocol runs on it, so simulated rigs run on simulated time."""
+
+    @property
+    @abc.abstractmethod
+    def period_s(self) -> float:
+        """The control period: how far one tick advances time."""
+
+    @abc.abstractmethod
+    def now_s(self) -> float:
+        """Seconds since the rig was opened."""
+
+    @abc.abstractmethod
+    def tick(self) -> None:
+        """Advance to the next control step: a simulation steps its physics, hardware waits for the period."""
+
+
+class Rig(abc.ABC):
+    """The devices of one setup, bundled, with the clock they run on.
+
+    A rig is a context manager; leaving it shuts every device down, even after an error.
+    """
+
+    name: str
+    gripper: Gripper
+    tactile: TactileSensor
+    camera: Camera
+    arm: Arm
+    clock: Clock
+    force_limit_n: float
+
+    @abc.abstractmethod
+    def prepare_trial(self, obj: PhysicalObject) -> None:
+        """Bring the object into the open fingers, ready to grasp at height 0.
+
+        A simulation places it; a hardware rig checks the gripper is open and the arm at the grasp pose.
+        """
+
+    def describe(self) -> dict[str, object]:
+        """The rig and its devices, for the session record and log metadata."""
+        devices: dict[str, object] = {}
+        for device in (self.gripper, self.tactile, self.camera, self.arm):
+            info = device.info()
+            devices[info.kind] = {"backend": info.backend, "model": info.model, **info.details}
+        return {
+            "name": self.name,
+            "force_limit_n": self.force_limit_n,
+            "control_period_s": self.clock.period_s,
+            "devices": devices,
+        }
+
+    def shutdown(self) -> None:
+        """Shut down every device (safe to call twice); the first error is re-raised after all were tried."""
+        first_error: BaseException | None = None
+        for device in (self.arm, self.gripper, self.tactile, self.camera):
+            try:
+                device.shutdown()
+            except Exception as error:  # noqa: BLE001 - every device must get its shutdown call
+                _log.error("shutdown of %s failed: %s", type(device).__name__, error)
+                first_error = first_error or error
+        if first_error is not None:
+            raise first_error
+
+    def __enter__(self) -> "Rig":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.shutdown()
