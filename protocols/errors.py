@@ -16,9 +16,9 @@ class ForcepoolError(Exception):
 
 
 class ConfigurationError(ForcepoolError, ValueError):
-    """A configuration, catalog entry, parameter or command-line value is wrong."""
+    """A configuration, catalog entry, parameter or command-line value is wrong (bad input)."""
 
-    exit_code = 3
+    exit_code = 2
 
 
 class DeviceError(ForcepoolError, OSError):

@@ -1,0 +1,220 @@
+"""A campaign: the trials of one object on one rig, F* from their forces, and one session in the pool.
+
+Everything a campaign measures is kept: each trial's log and image, and the session record, whether the object was
+measured, needs teleoperation, or the campaign was interrupted.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import statistics
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+
+from forcepool.collector.params import ProtocolParams, ceil_to_step
+from forcepool.collector.protocol import Outcome, TrialMachine
+from forcepool.collector.trial import StepCallback, TrialRunner
+from forcepool.datasets.catalog import CatalogObject
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.trial_log import TrialLogWriter
+from forcepool.drivers.interfaces import PhysicalObject, Rig
+
+_log = logging.getLogger(__name__)
+
+
+class CampaignStatus:
+    """How a campaign ended (the session record's status)."""
+
+    MEASURED = "measured"
+    NEEDS_TELEOP = "needs_teleop"
+    ABORTED = "aborted"
+
+
+@dataclass
+class TrialSummary:
+    """One trial as recorded in the session."""
+
+    index: int
+    status: str
+    force_n: float | None
+    slip_events: int
+    tightenings: int
+    protocol_time_s: float
+    wall_time_s: float
+    reason: str | None
+    start_force_n: float | None
+    peak_force_n: float
+    image: str | None
+    log: str
+
+
+@dataclass
+class CampaignResult:
+    """The end of a campaign: its status, F* (None unless measured), the trials, and where the session lies."""
+
+    object_id: str
+    status: str
+    f_star_n: float | None
+    failure_reason: str | None
+    trials: list[TrialSummary] = field(default_factory=list)
+    session_dir: Path | None = None
+
+    @property
+    def trial_forces_n(self) -> list[float]:
+        """The forces of the measured trials, in order."""
+        return [t.force_n for t in self.trials if t.force_n is not None]
+
+
+def physical_object(obj: CatalogObject) -> PhysicalObject:
+    """What the rig needs of a catalog object."""
+    return PhysicalObject(
+        object_id=obj.id,
+        shape=obj.shape,
+        size_mm=tuple(float(v) for v in obj.size_mm),
+        mass_g=float(obj.mass_g),
+        friction=float(obj.friction),
+        rgba=tuple(float(v) for v in obj.rgba) if obj.rgba else (0.6, 0.6, 0.6, 1.0),
+    )
+
+
+def aggregate_force_n(forces_n: list[float], params: ProtocolParams) -> float:
+    """F*: the trial forces aggregated (median by default) and ceiling-rounded to the protocol's force step."""
+    combine: Callable[[list[float]], float] = {
+        "median": statistics.median,
+        "mean": statistics.fmean,
+        "max": max,
+    }[params.aggregate]
+    return ceil_to_step(combine(forces_n), params.round_step_n)
+
+
+def _utc_now() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+TrialCallback = Callable[[int, TrialSummary], None]
+
+
+def run_campaign(
+    rig: Rig,
+    obj: CatalogObject,
+    params: ProtocolParams,
+    pool: Pool,
+    *,
+    seed: int,
+    on_step: StepCallback | None = None,
+    on_trial_start: Callable[[int], None] | None = None,
+    on_trial_end: TrialCallback | None = None,
+) -> CampaignResult:
+    """Measure one object: run params.trials trials (stopping at the first that fails) and record the session.
+
+    The session is committed to the pool however the campaign ends, an interrupt included; a KeyboardInterrupt is
+    re-raised after the session is safely written.
+    """
+    physical = physical_object(obj)
+    result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
+    started_at = _utc_now()
+    epoch_ns = time.time_ns()
+    interrupted = False
+    rig_record = rig.describe()
+    with pool.begin_session(obj.id) as session:
+        for index in range(1, params.trials + 1):
+            if on_trial_start is not None:
+                on_trial_start(index)
+            summary = _run_one_trial(rig, physical, obj, params, session, index, seed, epoch_ns, rig_record, on_step)
+            result.trials.append(summary)
+            if on_trial_end is not None:
+                on_trial_end(index, summary)
+            if summary.status == Outcome.ABORTED.value:
+                interrupted = True
+                break
+            if summary.status != Outcome.MEASURED.value:
+                break
+        _conclude(result, params, interrupted)
+        record: dict[str, Any] = {
+            "object": asdict(obj),
+            "protocol": params.as_record(),
+            "rig": rig_record,
+            "seed": seed,
+            "started_at": started_at,
+            "ended_at": _utc_now(),
+            "source": "auto",
+            "status": result.status,
+            "f_star_n": result.f_star_n,
+            "failure_reason": result.failure_reason,
+            "trials": [asdict(t) for t in result.trials],
+        }
+        result.session_dir = session.commit(record)
+    if interrupted:
+        raise KeyboardInterrupt
+    return result
+
+
+def _run_one_trial(
+    rig: Rig,
+    physical: PhysicalObject,
+    obj: CatalogObject,
+    params: ProtocolParams,
+    session: Any,
+    index: int,
+    seed: int,
+    epoch_ns: int,
+    rig_record: dict[str, Any],
+    on_step: StepCallback | None,
+) -> TrialSummary:
+    wall_start_s = time.perf_counter()
+    rig.prepare_trial(physical)
+    machine = TrialMachine(
+        params,
+        open_gap_mm=rig.gripper.open_gap_mm,
+        min_gap_mm=rig.gripper.min_gap_mm,
+        object_width_mm=physical.grasp_width_mm,
+    )
+    log_path = session.log_path(index)
+    metadata = {
+        "protocol": params.as_record(),
+        "object": asdict(obj),
+        "rig": rig_record,
+        "trial": {"index": index, "seed": seed},
+    }
+    with TrialLogWriter(log_path, epoch_ns + round(rig.clock.now_s() * 1e9), metadata) as log:
+        run = TrialRunner(rig, log, on_step=on_step).run(machine)
+    image_rel: str | None = None
+    if run.image is not None:
+        image_path = session.image_path(index)
+        if not cv2.imwrite(str(image_path), cv2.cvtColor(run.image, cv2.COLOR_RGB2BGR)):
+            _log.error("could not write the pre-grasp image %s", image_path)
+        else:
+            image_rel = image_path.relative_to(session.root).as_posix()
+    res = run.result
+    return TrialSummary(
+        index=index,
+        status=res.outcome.value,
+        force_n=res.force_n,
+        slip_events=res.slip_events,
+        tightenings=res.tightenings,
+        protocol_time_s=round(res.protocol_time_s, 6),
+        wall_time_s=round(time.perf_counter() - wall_start_s, 4),
+        reason=res.reason,
+        start_force_n=res.start_force_n,
+        peak_force_n=res.peak_force_n,
+        image=image_rel,
+        log=log_path.relative_to(session.root).as_posix(),
+    )
+
+
+def _conclude(result: CampaignResult, params: ProtocolParams, interrupted: bool) -> None:
+    failed = [t for t in result.trials if t.status != Outcome.MEASURED.value]
+    if interrupted:
+        result.status = CampaignStatus.ABORTED
+        result.failure_reason = "interrupted by the operator"
+    elif failed:
+        result.status = CampaignStatus.NEEDS_TELEOP
+        result.failure_reason = f"trial {failed[0].index}: {failed[0].status}: {failed[0].reason}"
+    elif len(result.trials) == params.trials:
+        result.status = CampaignStatus.MEASURED
+        result.f_star_n = aggregate_force_n(result.trial_forces_n, params)

@@ -1,0 +1,253 @@
+"""The `collect` command line.
+
+Exit codes (also in the README and `collect --help`):
+  0  measured / done          3  needs teleoperation       5  pool error
+  1  internal error (a bug)   4  device fault              130 interrupted (Ctrl-C)
+  2  bad input (unknown object, bad option, malformed catalog)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import click
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
+from forcepool.collector.display import CampaignDisplay, summary_table
+from forcepool.collector.params import ProtocolParams
+from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
+from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG, open_rig
+from forcepool.protocols.errors import ConfigurationError, ForcepoolError
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_BAD_INPUT = 2
+EXIT_NEEDS_TELEOP = 3
+EXIT_DEVICE_FAULT = 4
+EXIT_POOL_ERROR = 5
+EXIT_INTERRUPTED = 130
+
+_EXIT_CODES_HELP = (
+    "Exit codes: 0 measured, 1 internal error, 2 bad input, 3 needs teleoperation, 4 device fault, 5 pool error, "
+    "130 interrupted."
+)
+
+app = typer.Typer(
+    help="Measure minimum grasp forces (F*) and collect them into an experience pool. " + _EXIT_CODES_HELP,
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+objects_app = typer.Typer(help="The object catalog.", no_args_is_help=True)
+pool_app = typer.Typer(help="The experience pool.", no_args_is_help=True)
+app.add_typer(objects_app, name="objects")
+app.add_typer(pool_app, name="pool")
+
+_err = Console(stderr=True)
+_out = Console()
+
+CatalogOption = typer.Option(
+    None, "--catalog", help="A TOML catalog of your own objects, added to the built-in one (repeatable)."
+)
+PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
+JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
+
+
+def _catalog(files: Optional[list[Path]]) -> Catalog:
+    return load_catalog(list(files or []))
+
+
+def _lookup(catalog: Catalog, object_id: str) -> CatalogObject:
+    if object_id in catalog:
+        return catalog[object_id]
+    closest = catalog.closest_ids(object_id)
+    hint = f"; did you mean {', '.join(closest)}?" if closest else ""
+    raise ConfigurationError(f"unknown object {object_id!r}{hint} (`collect objects list` shows them all)")
+
+
+def _print_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")
+
+
+def _campaign_json(result: CampaignResult) -> dict[str, Any]:
+    session = result.session_dir
+    return {
+        "object": result.object_id,
+        "status": result.status,
+        "f_star_n": result.f_star_n,
+        "trial_forces_n": result.trial_forces_n,
+        "failure_reason": result.failure_reason,
+        "session": str(session) if session else None,
+        "trials": [
+            {
+                "index": t.index,
+                "status": t.status,
+                "force_n": t.force_n,
+                "slip_events": t.slip_events,
+                "tightenings": t.tightenings,
+                "protocol_time_s": t.protocol_time_s,
+                "wall_time_s": t.wall_time_s,
+                "reason": t.reason,
+                "log": str(session / t.log) if session else t.log,
+                "image": str(session / t.image) if session and t.image else None,
+            }
+            for t in result.trials
+        ],
+    }
+
+
+@app.command()
+def run(
+    object_id: str = typer.Option(..., "--object", help="The catalog id of the object to measure, e.g. mustard."),
+    trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Trials per object (default 3)."),
+    catalog: Optional[list[Path]] = CatalogOption,
+    pool: Path = PoolOption,
+    seed: int = typer.Option(0, "--seed", help="Seed of the simulated sensor noise (same seed, same result)."),
+    rig: str = typer.Option(DEFAULT_RIG, "--rig", help="The rig to run on; the built-in simulation by default."),
+    force_limit_n: float = typer.Option(
+        DEFAULT_FORCE_LIMIT_N, "--force-limit-n", help="The grasp force no command may exceed, in newtons."
+    ),
+    json_output: bool = JsonOption,
+) -> int:
+    """Measure one object's minimum grasp force F* and add the session to the pool.
+
+    Runs the protocol's trials (default 3), takes the median trial force rounded up to 0.25 N, and records the
+    session (trial logs, pre-grasp images, forces) in the pool. An object whose trials do not all succeed is
+    recorded as needing teleoperation, with the reason, and gets no F*.
+    """
+    obj = _lookup(_catalog(catalog), object_id)
+    overrides: dict[str, Any] = {"force_limit_n": force_limit_n}
+    if trials is not None:
+        overrides["trials"] = trials
+    params = ProtocolParams().with_overrides(**overrides)
+    experience_pool = Pool(pool)
+    display = CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm)
+    quiet = json_output
+    with open_rig(rig, seed=seed, force_limit_n=force_limit_n) as the_rig:
+        if quiet:
+            result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
+        else:
+            _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig!r}")
+            with display:
+                result = run_campaign(
+                    the_rig, obj, params, experience_pool, seed=seed,
+                    on_step=display.step, on_trial_start=display.trial_started, on_trial_end=display.trial_ended,
+                )
+    if json_output:
+        _print_json(_campaign_json(result))
+    else:
+        _out.print(summary_table(result))
+        _out.print(f"session: {result.session_dir}")
+    if result.status == CampaignStatus.MEASURED:
+        return EXIT_OK
+    if not json_output:
+        _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}")
+    return EXIT_NEEDS_TELEOP
+
+
+@objects_app.command("list")
+def objects_list(catalog: Optional[list[Path]] = CatalogOption, json_output: bool = JsonOption) -> int:
+    """List the objects in the catalog (built-in plus --catalog files)."""
+    objects = list(_catalog(catalog))
+    if json_output:
+        _print_json([obj.to_dict() for obj in objects])
+        return EXIT_OK
+    table = Table(title=f"{len(objects)} objects")
+    for column in ("id", "name", "category", "mass (g)", "shape", "size (mm)", "friction"):
+        table.add_column(column)
+    for obj in objects:
+        size = " x ".join(f"{v:g}" for v in obj.size_mm)
+        table.add_row(obj.id, obj.name, obj.category, f"{obj.mass_g:g}", obj.shape, size, f"{obj.friction:g}")
+    _out.print(table)
+    return EXIT_OK
+
+
+def _clean(value: Any) -> Any:
+    """A pandas cell as plain JSON data (NaN and NA become null)."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    try:
+        import pandas as pd
+
+        if not isinstance(value, (list, dict)) and pd.isna(value):
+            return None
+    except (TypeError, ValueError):
+        pass
+    return value
+
+
+@pool_app.command("list")
+def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
+    """List the pool: one row per object's latest successful measurement."""
+    table_df = load_pool_table(pool)
+    if json_output:
+        _print_json([{k: _clean(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
+        return EXIT_OK
+    table = Table(title=f"pool {pool}: {len(table_df)} objects measured")
+    for column in ("id", "category", "mass (g)", "F* (N)", "trial forces (N)", "source", "sessions"):
+        table.add_column(column)
+    for row in table_df.itertuples(index=False):
+        forces = ", ".join(f"{f:.2f}" for f in row.trial_forces_n)
+        table.add_row(
+            row.id, row.category, f"{row.mass_g:g}", f"{row.f_star_n:.2f}", forces, row.source, str(row.n_sessions)
+        )
+    _out.print(table)
+    return EXIT_OK
+
+
+@pool_app.command("show")
+def pool_show(
+    object_id: str = typer.Argument(..., help="The object's id."), pool: Path = PoolOption, json_output: bool = JsonOption
+) -> int:
+    """Show every session of one object, oldest first, with its trials."""
+    sessions = Pool(pool).sessions(object_id)
+    if not sessions:
+        raise ConfigurationError(f"no sessions for {object_id!r} in pool {pool}")
+    if json_output:
+        _print_json({"object": object_id, "sessions": [s.to_dict() for s in sessions]})
+        return EXIT_OK
+    for s in sessions:
+        f_star = f"{s.f_star_n:.2f} N" if s.f_star_n is not None else "none"
+        _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
+        if s.failure_reason:
+            _out.print(f"  reason: {s.failure_reason}")
+        for t in s.trials:
+            force = f"{t['force_n']:.3f} N" if t.get("force_n") is not None else "-"
+            _out.print(f"  trial {t['index']}: {t['status']}  {force}  slips {t['slip_events']}  log {t['log']}")
+        _out.print(f"  dir: {s.path}")
+    return EXIT_OK
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    """Entry point of the `collect` console script: one clear line and a distinct exit code for every failure."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        code = app(args=argv, standalone_mode=False)
+    except click.exceptions.UsageError as error:
+        error.show()
+        code = EXIT_BAD_INPUT
+    except (KeyboardInterrupt, click.exceptions.Abort):
+        _err.print("interrupted: the arm was lowered and the gripper opened; the session so far is in the pool")
+        code = EXIT_INTERRUPTED
+    except ForcepoolError as error:
+        _err.print(f"error: {error}", markup=False, highlight=False)
+        code = error.exit_code
+    except click.exceptions.ClickException as error:
+        error.show()
+        code = error.exit_code
+    sys.exit(code if isinstance(code, int) else EXIT_OK)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+"""The live display of a running campaign and its closing summary, drawn with rich on standard error."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rich.console import Console, Group
+from rich.live import Live
+from rich.progress_bar import ProgressBar
+from rich.table import Table
+from rich.text import Text
+
+from forcepool.collector.campaign import CampaignResult, TrialSummary
+from forcepool.collector.protocol import Observation, TrialMachine
+
+
+@dataclass
+class _Live:
+    trial: int = 0
+    state: str = "-"
+    grasp_force_n: float = 0.0
+    height_mm: float = 0.0
+    slip_events: int = 0
+
+
+class CampaignDisplay:
+    """A live panel (trial, state, grasp force, lift progress, slip count), refreshed from the trial loop.
+
+    On a terminal it redraws in place; elsewhere it prints one line per finished trial.
+    """
+
+    def __init__(self, console: Console, object_id: str, trials: int, lift_height_mm: float) -> None:
+        self.console = console
+        self.object_id = object_id
+        self.trials = trials
+        self.lift_height_mm = lift_height_mm
+        self._now = _Live()
+        self._live: Live | None = None
+
+    def __enter__(self) -> "CampaignDisplay":
+        if self.console.is_terminal:
+            self._live = Live(self, console=self.console, refresh_per_second=10, transient=True)
+            self._live.__enter__()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self._live is not None:
+            self._live.__exit__(*exc_info)
+            self._live = None
+
+    def trial_started(self, index: int) -> None:
+        """A trial begins."""
+        self._now = _Live(trial=index)
+
+    def step(self, obs: Observation, machine: TrialMachine) -> None:
+        """The latest observation of the running trial."""
+        now = self._now
+        now.state = machine.state.value if machine.state else "-"
+        now.grasp_force_n = obs.grasp_force_n
+        now.height_mm = obs.height_mm
+        now.slip_events = machine.slip_events
+
+    def trial_ended(self, index: int, summary: TrialSummary) -> None:
+        """A trial has ended: print its line above the live panel."""
+        force = f"{summary.force_n:.3f} N" if summary.force_n is not None else "-"
+        line = (
+            f"trial {index}/{self.trials}: {summary.status}  force {force}  slips {summary.slip_events}  "
+            f"{summary.protocol_time_s:.1f} s simulated/protocol time"
+        )
+        if summary.reason:
+            line += f"  ({summary.reason})"
+        self.console.print(line)
+
+    def __rich__(self) -> Group:
+        now = self._now
+        lift = max(0.0, min(1.0, now.height_mm / self.lift_height_mm))
+        head = Text.assemble(
+            (f"{self.object_id}", "bold"),
+            f"  trial {now.trial}/{self.trials}  state ",
+            (f"{now.state:<11}", "cyan"),
+            f"  grasp force {now.grasp_force_n:6.3f} N  slips {now.slip_events}",
+        )
+        bar = Table.grid(padding=(0, 1))
+        bar.add_row("lift", ProgressBar(total=1.0, completed=lift, width=40), f"{now.height_mm:5.1f} mm")
+        return Group(head, bar)
+
+
+def summary_table(result: CampaignResult) -> Table:
+    """The campaign's trials as a table, with F* or the failure in its caption."""
+    table = Table(title=f"{result.object_id}: {result.status}")
+    for column in ("trial", "status", "force (N)", "slips", "tightenings", "protocol time (s)"):
+        table.add_column(column, justify="right" if column != "status" else "left")
+    for t in result.trials:
+        table.add_row(
+            str(t.index),
+            t.status,
+            f"{t.force_n:.3f}" if t.force_n is not None else "-",
+            str(t.slip_events),
+            str(t.tightenings),
+            f"{t.protocol_time_s:.1f}",
+        )
+    if result.f_star_n is not None:
+        table.caption = f"F* = {result.f_star_n:.2f} N (median of {len(result.trial_forces_n)} trials, rounded up)"
+    else:
+        table.caption = f"no F*: {result.failure_reason}"
+    return table

@@ -1,0 +1,109 @@
+"""The measurement protocol's parameters, with the Exp-Force paper's values as defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from forcepool.protocols.errors import ConfigurationError
+
+PROTOCOL_VERSION = "1"
+
+
+def _default_timeouts_s() -> dict[str, float]:
+    # Generous bounds on every state: a state that lasts longer than this means a stuck device or a bug, never a
+    # slow but healthy step. The lift's bound follows from its length and speed (see ProtocolParams.timeout_s).
+    return {
+        "opening": 10.0,
+        "zeroing": 5.0,
+        "capturing": 10.0,
+        "approaching": 15.0,
+        "closing": 30.0,
+        "settling": 30.0,
+        "lowering": 30.0,
+        "releasing": 10.0,
+    }
+
+
+@dataclass(frozen=True)
+class ProtocolParams:
+    """Every knob of the measurement protocol. Forces in N, distances in mm, speeds in mm/s, times in s."""
+
+    start_force_n: float = 0.25
+    start_force_overshoot_n: float = 0.1
+    lift_height_mm: float = 50.0
+    lift_speed_mm_s: float = 5.0
+    tighten_step_mm: float = 2.0
+    trials: int = 3
+    aggregate: str = "median"
+    round_step_n: float = 0.25
+    force_limit_n: float = 10.0
+
+    # Closing: fast to the object's width plus this margin (when the width is known), then slowly until the
+    # start force is reached. contact_force_n separates touching from sensor noise.
+    approach_speed_mm_s: float = 50.0
+    approach_margin_mm: float = 6.0
+    close_speed_mm_s: float = 4.0
+    contact_force_n: float = 0.05
+    # A slip within this window after a tightening is the same slip, not a new one.
+    slip_refractory_s: float = 0.2
+    # After the lift, no slip for this long before the trial force is taken (the mean over this window).
+    settle_time_s: float = 0.5
+    # Force lost during the lift: the grasp force stays below this fraction of the start force for drop_confirm_s.
+    drop_force_fraction: float = 0.4
+    drop_confirm_s: float = 0.05
+    # A slip seen with less than this headroom to the force limit cannot be answered by another tightening.
+    force_limit_margin_n: float = 0.25
+    lower_speed_mm_s: float = 40.0
+    gap_tolerance_mm: float = 1.0
+    height_tolerance_mm: float = 0.5
+    zero_duration_s: float = 0.1
+    timeouts_s: dict[str, float] = field(default_factory=_default_timeouts_s)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "start_force_n", "lift_height_mm", "lift_speed_mm_s", "tighten_step_mm", "round_step_n",
+            "force_limit_n", "approach_speed_mm_s", "close_speed_mm_s", "contact_force_n", "lower_speed_mm_s",
+            "gap_tolerance_mm", "height_tolerance_mm",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigurationError(f"protocol parameter {name} must be a positive number, got {value!r}")
+        if not isinstance(self.trials, int) or self.trials < 1:
+            raise ConfigurationError(f"protocol parameter trials must be a whole number >= 1, got {self.trials!r}")
+        if self.aggregate not in ("median", "mean", "max"):
+            raise ConfigurationError(f"protocol parameter aggregate must be median, mean or max, got {self.aggregate!r}")
+        if self.start_force_n >= self.force_limit_n:
+            raise ConfigurationError(
+                f"start_force_n ({self.start_force_n} N) must be below force_limit_n ({self.force_limit_n} N)"
+            )
+        unknown = set(self.timeouts_s) - set(_default_timeouts_s())
+        if unknown:
+            raise ConfigurationError(f"unknown protocol states in timeouts_s: {', '.join(sorted(unknown))}")
+
+    def timeout_s(self, state: str) -> float:
+        """The longest a state may last before the trial ends as a timeout."""
+        if state == "lifting":
+            return 2.0 * self.lift_height_mm / self.lift_speed_mm_s + 10.0
+        return {**_default_timeouts_s(), **self.timeouts_s}.get(state, math.inf)
+
+    def with_overrides(self, **overrides: Any) -> "ProtocolParams":
+        """A copy with some parameters changed; unknown names are a ConfigurationError."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = set(overrides) - names
+        if unknown:
+            raise ConfigurationError(f"unknown protocol parameters: {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, **overrides)
+
+    def as_record(self) -> dict[str, Any]:
+        """The parameters as plain data for session records and log metadata, with the protocol version."""
+        return {"version": PROTOCOL_VERSION, **dataclasses.asdict(self)}
+
+
+def ceil_to_step(force_n: float, step_n: float) -> float:
+    """Round a force up to the next multiple of step_n (a value already on the grid stays)."""
+    steps = math.ceil(round(force_n / step_n, 9))
+    return round(max(steps, 1) * step_n, 6)

@@ -1,0 +1,414 @@
+"""One measurement trial as a pure state machine.
+
+Given the latest :class:`Observation` (which carries its own time), :meth:`TrialMachine.step` returns the commands to
+send. It does no I/O, never sleeps and never calls a device, so the same code runs on the simulation and on hardware,
+and every transition can be tested without either. Every transition, slip event, tightening and outcome is recorded as
+an :class:`Event` for the log.
+
+The trial, in states: opening -> zeroing -> capturing -> approaching -> closing -> lifting -> settling -> lowering ->
+releasing -> done. A failure (no contact, dropped, force limit, device fault, timeout, aborted) stops the arm and
+leaves through lowering (when lifted) and releasing, so the object is always put down and let go.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any, Union
+
+from forcepool.collector.params import ProtocolParams
+
+
+class State(str, enum.Enum):
+    """The named states of a trial."""
+
+    OPENING = "opening"
+    ZEROING = "zeroing"
+    CAPTURING = "capturing"
+    APPROACHING = "approaching"
+    CLOSING = "closing"
+    LIFTING = "lifting"
+    SETTLING = "settling"
+    LOWERING = "lowering"
+    RELEASING = "releasing"
+    DONE = "done"
+
+
+class Outcome(str, enum.Enum):
+    """How a trial ended. Only MEASURED gives a trial force."""
+
+    MEASURED = "measured"
+    NO_CONTACT = "no_contact"
+    DROPPED = "dropped"
+    FORCE_LIMIT = "force_limit"
+    DEVICE_FAULT = "device_fault"
+    TIMEOUT = "timeout"
+    ABORTED = "aborted"
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the rig reports at one control step.
+
+    finger_forces_n: normal force per finger (left, right); slip: the tactile slip flag; gap_mm: the measured gap;
+    height_mm: the arm height above the grasp pose; device_fault: a description when a device failed this step.
+    """
+
+    t_s: float
+    finger_forces_n: tuple[float, float]
+    slip: bool
+    gap_mm: float
+    height_mm: float
+    device_fault: str | None = None
+
+    @property
+    def grasp_force_n(self) -> float:
+        """The sum of both fingers' normal forces."""
+        return self.finger_forces_n[0] + self.finger_forces_n[1]
+
+
+@dataclass(frozen=True)
+class SetGap:
+    """Command the gripper to this gap."""
+
+    gap_mm: float
+
+
+@dataclass(frozen=True)
+class MoveArm:
+    """Move the arm to this height at this speed."""
+
+    height_mm: float
+    speed_mm_s: float
+
+
+@dataclass(frozen=True)
+class StopArm:
+    """Stop the arm where it is."""
+
+
+@dataclass(frozen=True)
+class ZeroTactile:
+    """Take the tactile sensors' current reading as their zero."""
+
+
+@dataclass(frozen=True)
+class CaptureImage:
+    """Take the pre-grasp image."""
+
+
+Command = Union[SetGap, MoveArm, StopArm, ZeroTactile, CaptureImage]
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something worth logging: kind is transition, slip, tighten, contact, start_force or outcome."""
+
+    t_s: float
+    kind: str
+    text: str
+    fields: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """The end of one trial. force_n is set only when outcome is MEASURED."""
+
+    outcome: Outcome
+    force_n: float | None
+    slip_events: int
+    tightenings: int
+    protocol_time_s: float
+    reason: str | None
+    start_force_n: float | None
+    peak_force_n: float
+
+
+_EXIT_STATES = (State.LOWERING, State.RELEASING, State.DONE)
+
+
+class TrialMachine:
+    """The state machine of one trial.
+
+    object_width_mm, when known, lets the gripper close fast to just short of the object before closing slowly;
+    open_gap_mm and min_gap_mm are the gripper's range.
+    """
+
+    def __init__(
+        self,
+        params: ProtocolParams,
+        *,
+        open_gap_mm: float,
+        min_gap_mm: float,
+        object_width_mm: float | None = None,
+    ) -> None:
+        self.params = params
+        self.open_gap_mm = open_gap_mm
+        self.min_gap_mm = min_gap_mm
+        self.object_width_mm = object_width_mm
+        self.state: State | None = None
+        self.events: list[Event] = []
+        self._pending: list[Command] = []
+        self._outcome: Outcome | None = None
+        self._reason: str | None = None
+        self._force_n: float | None = None
+        self._t_start_s: float | None = None
+        self._t_state_s = 0.0
+        self._t_prev_s = 0.0
+        self._gap_command_mm = open_gap_mm
+        self._slip_events = 0
+        self._tightenings = 0
+        self._last_slip_event_s = -math.inf
+        self._start_force_n: float | None = None
+        self._peak_force_n = 0.0
+        self._low_force_since_s: float | None = None
+        self._settle_samples: list[tuple[float, float]] = []
+        self._abort_reason: str | None = None
+        self._result: TrialResult | None = None
+
+    # -- public ---------------------------------------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        """Whether the trial has ended (the gripper is open again, or the exit could not continue)."""
+        return self.state is State.DONE
+
+    @property
+    def result(self) -> TrialResult:
+        """The trial's result; only once done."""
+        if self._result is None:
+            raise RuntimeError("the trial has not ended yet")
+        return self._result
+
+    @property
+    def gap_command_mm(self) -> float:
+        """The gap last commanded."""
+        return self._gap_command_mm
+
+    @property
+    def slip_events(self) -> int:
+        """Slip events counted so far."""
+        return self._slip_events
+
+    def request_abort(self, reason: str = "aborted by the operator") -> None:
+        """Abort at the next step: stop the lift, lower, open, then end."""
+        self._abort_reason = reason
+
+    def drain_events(self) -> list[Event]:
+        """The events recorded since the last call."""
+        events, self.events = self.events, []
+        return events
+
+    def step(self, obs: Observation) -> list[Command]:
+        """Advance the machine with the latest observation; returns the commands to send now, in order."""
+        if self.state is None:
+            self._t_start_s = obs.t_s
+            self._t_prev_s = obs.t_s
+            self._enter(State.OPENING, obs)
+        if self.done:
+            return []
+        self._peak_force_n = max(self._peak_force_n, obs.grasp_force_n)
+        dt_s = max(0.0, obs.t_s - self._t_prev_s)
+        self._t_prev_s = obs.t_s
+
+        if obs.device_fault is not None and self._outcome is None:
+            self._fail(Outcome.DEVICE_FAULT, obs.device_fault, obs)
+        elif self._abort_reason is not None and self._outcome is None:
+            self._fail(Outcome.ABORTED, self._abort_reason, obs)
+        elif obs.t_s - self._t_state_s > self.params.timeout_s(self.state.value):
+            self._on_timeout(obs)
+        else:
+            self._handlers[self.state](self, obs, dt_s)
+        commands, self._pending = self._pending, []
+        return commands
+
+    # -- states ---------------------------------------------------------------------------------------------------
+
+    def _opening(self, obs: Observation, dt_s: float) -> None:
+        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
+            self._enter(State.ZEROING, obs)
+
+    def _zeroing(self, obs: Observation, dt_s: float) -> None:
+        if obs.t_s - self._t_state_s >= self.params.zero_duration_s:
+            self._enter(State.CAPTURING, obs)
+
+    def _capturing(self, obs: Observation, dt_s: float) -> None:
+        # The capture command went out on entry; the runner executes it before the next observation.
+        self._enter(State.APPROACHING, obs)
+
+    def _approaching(self, obs: Observation, dt_s: float) -> None:
+        target_mm = self._approach_target_mm()
+        if obs.grasp_force_n >= self.params.contact_force_n:
+            self._event(obs, "contact", f"contact during approach at {obs.gap_mm:.1f} mm", gap_mm=obs.gap_mm)
+            self._enter(State.CLOSING, obs)
+            return
+        if self._gap_command_mm > target_mm:
+            self._command_gap(max(target_mm, self._gap_command_mm - self.params.approach_speed_mm_s * dt_s))
+        elif obs.gap_mm <= target_mm + self.params.gap_tolerance_mm:
+            self._enter(State.CLOSING, obs)
+
+    def _closing(self, obs: Observation, dt_s: float) -> None:
+        force_n = obs.grasp_force_n
+        if force_n >= self.params.start_force_n:
+            self._start_force_n = force_n
+            self._event(obs, "start_force", f"start force reached: {force_n:.3f} N", force_n=force_n, gap_mm=obs.gap_mm)
+            self._enter(State.LIFTING, obs)
+            return
+        at_minimum = self._gap_command_mm <= self.min_gap_mm
+        if at_minimum and obs.gap_mm <= self.min_gap_mm + self.params.gap_tolerance_mm:
+            self._fail(
+                Outcome.NO_CONTACT,
+                f"closed to the minimum gap ({self.min_gap_mm:.1f} mm) at {force_n:.3f} N, "
+                f"below the start force {self.params.start_force_n} N",
+                obs,
+            )
+            return
+        if not at_minimum:
+            self._command_gap(max(self.min_gap_mm, self._gap_command_mm - self.params.close_speed_mm_s * dt_s))
+
+    def _lifting(self, obs: Observation, dt_s: float) -> None:
+        if self._check_grip(obs):
+            return
+        if obs.height_mm >= self.params.lift_height_mm - self.params.height_tolerance_mm:
+            self._enter(State.SETTLING, obs)
+
+    def _settling(self, obs: Observation, dt_s: float) -> None:
+        if self._check_grip(obs):
+            return
+        window_start_s = max(self._t_state_s, self._last_slip_event_s)
+        self._settle_samples = [(t, f) for t, f in self._settle_samples if t >= window_start_s]
+        self._settle_samples.append((obs.t_s, obs.grasp_force_n))
+        if obs.t_s - window_start_s >= self.params.settle_time_s:
+            forces = [f for _, f in self._settle_samples]
+            self._force_n = sum(forces) / len(forces)
+            self._outcome = Outcome.MEASURED
+            self._event(
+                obs, "outcome", f"trial force {self._force_n:.3f} N after {self._slip_events} slip events",
+                outcome=Outcome.MEASURED.value, force_n=self._force_n,
+            )
+            self._enter(State.LOWERING, obs)
+
+    def _lowering(self, obs: Observation, dt_s: float) -> None:
+        if obs.height_mm <= self.params.height_tolerance_mm:
+            self._enter(State.RELEASING, obs)
+
+    def _releasing(self, obs: Observation, dt_s: float) -> None:
+        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
+            self._finish(obs, self._reason)
+
+    _handlers = {
+        State.OPENING: _opening,
+        State.ZEROING: _zeroing,
+        State.CAPTURING: _capturing,
+        State.APPROACHING: _approaching,
+        State.CLOSING: _closing,
+        State.LIFTING: _lifting,
+        State.SETTLING: _settling,
+        State.LOWERING: _lowering,
+        State.RELEASING: _releasing,
+    }
+
+    # -- helpers --------------------------------------------------------------------------------------------------
+
+    def _check_grip(self, obs: Observation) -> bool:
+        """Answer slips with tightenings and detect a lost grip or the force limit. True when the trial failed."""
+        p = self.params
+        force_n = obs.grasp_force_n
+        if force_n > p.force_limit_n:
+            self._fail(Outcome.FORCE_LIMIT, f"grasp force {force_n:.2f} N exceeds the limit {p.force_limit_n} N", obs)
+            return True
+        if force_n < p.drop_force_fraction * p.start_force_n:
+            if self._low_force_since_s is None:
+                self._low_force_since_s = obs.t_s
+            if obs.t_s - self._low_force_since_s >= p.drop_confirm_s:
+                self._fail(Outcome.DROPPED, f"grasp force lost ({force_n:.3f} N) at {obs.height_mm:.1f} mm", obs)
+                return True
+        else:
+            self._low_force_since_s = None
+        if obs.slip and obs.t_s - self._last_slip_event_s >= p.slip_refractory_s:
+            self._slip_events += 1
+            self._last_slip_event_s = obs.t_s
+            self._event(obs, "slip", f"slip {self._slip_events} at {force_n:.3f} N", force_n=force_n)
+            if force_n + p.force_limit_margin_n > p.force_limit_n:
+                self._fail(
+                    Outcome.FORCE_LIMIT,
+                    f"still slipping at {force_n:.2f} N, within {p.force_limit_margin_n} N of the limit "
+                    f"{p.force_limit_n} N",
+                    obs,
+                )
+                return True
+            if self._gap_command_mm <= self.min_gap_mm:
+                self._fail(Outcome.FORCE_LIMIT, "still slipping with the gripper fully closed", obs)
+                return True
+            self._tightenings += 1
+            self._command_gap(max(self.min_gap_mm, self._gap_command_mm - p.tighten_step_mm))
+            self._event(
+                obs, "tighten", f"tighten to {self._gap_command_mm:.2f} mm",
+                gap_mm=self._gap_command_mm, tightenings=self._tightenings,
+            )
+        return False
+
+    def _approach_target_mm(self) -> float:
+        if self.object_width_mm is None:
+            return self._gap_command_mm
+        return max(self.min_gap_mm, min(self.open_gap_mm, self.object_width_mm + self.params.approach_margin_mm))
+
+    def _enter(self, state: State, obs: Observation) -> None:
+        previous = self.state
+        self.state = state
+        self._t_state_s = obs.t_s
+        self._event(
+            obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
+            state_from=previous.value if previous else None, state_to=state.value,
+        )
+        if state is State.OPENING or state is State.RELEASING:
+            self._command_gap(self.open_gap_mm)
+        elif state is State.ZEROING:
+            self._pending.append(ZeroTactile())
+        elif state is State.CAPTURING:
+            self._pending.append(CaptureImage())
+        elif state is State.LIFTING:
+            self._pending.append(MoveArm(self.params.lift_height_mm, self.params.lift_speed_mm_s))
+        elif state is State.LOWERING:
+            self._pending.append(MoveArm(0.0, self.params.lower_speed_mm_s))
+
+    def _command_gap(self, gap_mm: float) -> None:
+        self._gap_command_mm = gap_mm
+        self._pending.append(SetGap(gap_mm))
+
+    def _event(self, obs: Observation, kind: str, text: str, **fields: Any) -> None:
+        self.events.append(Event(obs.t_s, kind, text, fields))
+
+    def _fail(self, outcome: Outcome, reason: str, obs: Observation) -> None:
+        self._outcome = outcome
+        self._reason = reason
+        self._event(obs, "outcome", f"{outcome.value}: {reason}", outcome=outcome.value, reason=reason)
+        self._pending.append(StopArm())
+        if obs.height_mm > self.params.height_tolerance_mm:
+            self._enter(State.LOWERING, obs)
+        else:
+            self._enter(State.RELEASING, obs)
+
+    def _on_timeout(self, obs: Observation) -> None:
+        reason = f"{self.state.value} took longer than {self.params.timeout_s(self.state.value):.1f} s"
+        if self._outcome is None:
+            self._fail(Outcome.TIMEOUT, reason, obs)
+        else:
+            # Already leaving after an outcome and the exit itself is stuck: stop and end here.
+            self._pending.append(StopArm())
+            self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
+
+    def _finish(self, obs: Observation, reason: str | None) -> None:
+        self._enter(State.DONE, obs)
+        outcome = self._outcome or Outcome.TIMEOUT
+        self._result = TrialResult(
+            outcome=outcome,
+            force_n=self._force_n if outcome is Outcome.MEASURED else None,
+            slip_events=self._slip_events,
+            tightenings=self._tightenings,
+            protocol_time_s=obs.t_s - (self._t_start_s or 0.0),
+            reason=reason,
+            start_force_n=self._start_force_n,
+            peak_force_n=self._peak_force_n,
+        )

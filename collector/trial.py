@@ -1,0 +1,155 @@
+"""Runs one trial: the rig's clock, its devices and the state machine in one loop, with everything logged.
+
+This is the only place where the protocol meets the devices. Device errors become fault observations, so the state
+machine decides how to leave; Ctrl-C becomes an abort request, so the arm is lowered and the gripper opened before the
+trial ends. A second Ctrl-C stops the arm and opens the gripper at once.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from forcepool.collector.protocol import (
+    CaptureImage,
+    Command,
+    MoveArm,
+    Observation,
+    SetGap,
+    StopArm,
+    TrialMachine,
+    TrialResult,
+    ZeroTactile,
+)
+from forcepool.drivers.interfaces import Rig
+from forcepool.protocols.errors import DeviceError
+
+_log = logging.getLogger(__name__)
+
+# Gripper and arm state are logged at this rate; the tactile stream at every control step.
+STATE_LOG_PERIOD_S = 0.01
+
+
+class TrialLog(Protocol):
+    """What the runner writes a trial's log through (forcepool.datasets.trial_log.TrialLogWriter is one)."""
+
+    def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float], slip: bool) -> None: ...
+    def gripper_state(self, t_s: float, gap_mm: float, commanded_gap_mm: float) -> None: ...
+    def gripper_command(self, t_s: float, gap_mm: float) -> None: ...
+    def arm_state(self, t_s: float, height_mm: float) -> None: ...
+    def arm_command(self, t_s: float, target_height_mm: float, speed_mm_s: float) -> None: ...
+    def arm_stop(self, t_s: float) -> None: ...
+    def pregrasp_image(self, t_s: float, rgb: np.ndarray) -> None: ...
+    def event(self, t_s: float, kind: str, text: str, **fields: object) -> None: ...
+
+
+@dataclass
+class TrialRun:
+    """A finished trial: the machine's result and the pre-grasp image (None when the trial ended before it)."""
+
+    result: TrialResult
+    image: np.ndarray | None
+
+
+StepCallback = Callable[[Observation, TrialMachine], None]
+
+
+class TrialRunner:
+    """Drives one trial on a rig. on_step, when given, is called every display_every steps (for a live display)."""
+
+    def __init__(self, rig: Rig, log: TrialLog, on_step: StepCallback | None = None, display_every: int = 25) -> None:
+        self.rig = rig
+        self.log = log
+        self.on_step = on_step
+        self.display_every = max(1, display_every)
+        self.image: np.ndarray | None = None
+        self._last: Observation | None = None
+        self._fault: str | None = None
+        self._machine: TrialMachine | None = None
+
+    def run(self, machine: TrialMachine) -> TrialRun:
+        """Run the machine to its end on the rig and return what it measured."""
+        self._machine = machine
+        clock = self.rig.clock
+        state_every = max(1, round(STATE_LOG_PERIOD_S / clock.period_s))
+        interrupts = 0
+        step_index = 0
+        while not machine.done:
+            try:
+                clock.tick()
+                obs = self._observe()
+                self.log.tactile(clock.now_s(), obs.t_s, obs.finger_forces_n, obs.slip)
+                if step_index % state_every == 0:
+                    self.log.gripper_state(obs.t_s, obs.gap_mm, machine.gap_command_mm)
+                    self.log.arm_state(obs.t_s, obs.height_mm)
+                for command in machine.step(obs):
+                    self._execute(command, obs.t_s)
+                for event in machine.drain_events():
+                    self.log.event(event.t_s, event.kind, event.text, **event.fields)
+                if self.on_step is not None and step_index % self.display_every == 0:
+                    self.on_step(obs, machine)
+                step_index += 1
+            except KeyboardInterrupt:
+                interrupts += 1
+                if interrupts > 1:
+                    _log.warning("second interrupt: stopping the arm and opening the gripper now")
+                    self._emergency_release()
+                    raise
+                _log.warning("interrupted: stopping the lift, lowering and opening before exit")
+                machine.request_abort("interrupted by the operator (Ctrl-C)")
+        return TrialRun(machine.result, self.image)
+
+    def _observe(self) -> Observation:
+        """Read every device; a device error becomes a fault observation built on the last good values."""
+        rig = self.rig
+        fault, self._fault = self._fault, None
+        try:
+            reading = rig.tactile.read()
+            gap_mm = rig.gripper.read_gap_mm()
+            height_mm = rig.arm.read_height_mm()
+            obs = Observation(rig.clock.now_s(), reading.finger_forces_n, reading.slip, gap_mm, height_mm, fault)
+        except DeviceError as error:
+            _log.error("device read failed: %s", error)
+            last = self._last
+            obs = Observation(
+                rig.clock.now_s(),
+                last.finger_forces_n if last else (0.0, 0.0),
+                False,
+                last.gap_mm if last else rig.gripper.open_gap_mm,
+                last.height_mm if last else 0.0,
+                fault or f"{type(error).__name__}: {error}",
+            )
+        self._last = obs
+        return obs
+
+    def _execute(self, command: Command, t_s: float) -> None:
+        """Send one command; a device error is reported to the machine as a fault at the next step."""
+        rig = self.rig
+        try:
+            if isinstance(command, SetGap):
+                self.log.gripper_command(t_s, command.gap_mm)
+                rig.gripper.command_gap(command.gap_mm)
+            elif isinstance(command, MoveArm):
+                self.log.arm_command(t_s, command.height_mm, command.speed_mm_s)
+                rig.arm.move_to_height(command.height_mm, command.speed_mm_s)
+            elif isinstance(command, StopArm):
+                self.log.arm_stop(t_s)
+                rig.arm.stop()
+            elif isinstance(command, ZeroTactile):
+                rig.tactile.zero()
+            elif isinstance(command, CaptureImage):
+                self.image = rig.camera.capture()
+                self.log.pregrasp_image(t_s, self.image)
+        except DeviceError as error:
+            _log.error("%s failed: %s", type(command).__name__, error)
+            self._fault = f"{type(command).__name__} failed: {type(error).__name__}: {error}"
+
+    def _emergency_release(self) -> None:
+        for action in (self.rig.arm.stop, lambda: self.rig.gripper.command_gap(self.rig.gripper.open_gap_mm)):
+            try:
+                action()
+            except Exception as error:  # noqa: BLE001 - keep trying the rest of the safe stop
+                _log.error("emergency release step failed: %s", error)

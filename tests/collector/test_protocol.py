@@ -1,0 +1,248 @@
+"""The trial state machine, against a kinematic plant: no PyBullet, no devices."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from forcepool.collector.params import ProtocolParams, ceil_to_step
+from forcepool.collector.protocol import (
+    CaptureImage,
+    MoveArm,
+    Observation,
+    Outcome,
+    SetGap,
+    State,
+    StopArm,
+    TrialMachine,
+    ZeroTactile,
+)
+from forcepool.protocols.errors import ConfigurationError
+
+from .plant import Plant, run
+
+
+def machine_for(plant: Plant, params: ProtocolParams | None = None, width_known: bool = True) -> TrialMachine:
+    return TrialMachine(
+        params or ProtocolParams(),
+        open_gap_mm=plant.open_gap_mm,
+        min_gap_mm=plant.min_gap_mm,
+        object_width_mm=plant.width_mm if width_known else None,
+    )
+
+
+def transitions(machine: TrialMachine) -> list[str]:
+    return [e.fields["state_to"] for e in machine.events if e.kind == "transition"]
+
+
+def test_successful_trial_visits_every_state_in_order() -> None:
+    plant = Plant(hold_force_n=1.6)
+    machine = machine_for(plant)
+    run(machine, plant)
+    assert transitions(machine) == [s.value for s in State]
+    result = machine.result
+    assert result.outcome is Outcome.MEASURED
+    assert result.reason is None
+    kinds = [type(c) for _, c in plant.commands]
+    assert kinds.index(ZeroTactile) < kinds.index(CaptureImage) < kinds.index(MoveArm)
+    moves = [c for _, c in plant.commands if isinstance(c, MoveArm)]
+    assert moves[0] == MoveArm(50.0, 5.0)
+    assert moves[-1].height_mm == 0.0
+    assert plant.commands[-1][1] == SetGap(104.0)
+    assert plant.gap_mm == pytest.approx(104.0, abs=1.0)
+    assert plant.height_mm == pytest.approx(0.0, abs=0.5)
+
+
+def test_zeroing_happens_with_fingers_open() -> None:
+    plant = Plant()
+    machine = machine_for(plant)
+    zero_t = None
+    for _ in range(10_000):
+        commands = machine.step(plant.observe())
+        if any(isinstance(c, ZeroTactile) for c in commands):
+            zero_t = plant.t_s
+            assert plant.gap_mm >= 104.0 - 1.0
+            break
+        plant.apply(commands)
+        plant.advance()
+    assert zero_t is not None
+
+
+@pytest.mark.parametrize("hold_force_n", [0.2, 0.9, 2.0, 4.3, 7.9])
+def test_trial_force_is_the_first_level_that_holds(hold_force_n: float) -> None:
+    plant = Plant(width_mm=90.0, hold_force_n=hold_force_n)
+    machine = machine_for(plant)
+    run(machine, plant)
+    result = machine.result
+    assert result.outcome is Outcome.MEASURED
+    # Forces come in 2 mm * 0.125 N/mm = 0.25 N steps above the start force.
+    assert hold_force_n <= result.force_n < max(hold_force_n, result.start_force_n) + 0.25 + 1e-9
+    assert result.tightenings == result.slip_events
+    assert result.slip_events == max(0, math.ceil(round((hold_force_n - result.start_force_n) / 0.25, 9)))
+
+
+def test_start_force_is_not_overshot() -> None:
+    for width_known in (True, False):
+        plant = Plant(hold_force_n=0.1)
+        machine = machine_for(plant, width_known=width_known)
+        run(machine, plant)
+        start = machine.result.start_force_n
+        assert 0.25 <= start <= 0.25 + 0.1
+
+
+def test_force_only_increases_from_contact_to_the_end_of_the_hold() -> None:
+    plant = Plant(hold_force_n=3.0)
+    machine = machine_for(plant)
+    run(machine, plant)
+    start_t = next(e.t_s for e in machine.events if e.kind == "start_force")
+    end_t = next(e.t_s for e in machine.events if e.kind == "outcome")
+    gaps = [c.gap_mm for t, c in plant.commands if isinstance(c, SetGap) and start_t <= t <= end_t]
+    assert gaps, "expected tightenings during the lift"
+    assert all(b <= a for a, b in zip(gaps, gaps[1:]))
+    steps = [round(a - b, 9) for a, b in zip(gaps, gaps[1:])]
+    assert set(steps) == {2.0}
+
+
+def test_one_slip_is_not_counted_twice_within_the_refractory_window() -> None:
+    params = ProtocolParams(slip_refractory_s=0.2)
+    machine = TrialMachine(params, open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=60.0)
+    plant = Plant(hold_force_n=0.0)
+    # Drive to the lift with a plant that never slips, then feed a slip flag by hand.
+    while machine.state is not State.LIFTING:
+        plant.apply(machine.step(plant.observe()))
+        plant.advance()
+    t0 = plant.t_s
+    for i in range(50):  # 0.1 s of continuous slip: one event
+        obs = plant.observe()
+        machine.step(Observation(t0 + i * 0.002, obs.finger_forces_n, True, obs.gap_mm, obs.height_mm))
+    assert machine.slip_events == 1
+    for i in range(50, 150):  # slip still there past the window: it counts again
+        obs = plant.observe()
+        machine.step(Observation(t0 + i * 0.002, obs.finger_forces_n, True, obs.gap_mm, obs.height_mm))
+    assert machine.slip_events == 2
+
+
+def test_settling_waits_for_a_quiet_window_after_the_last_slip() -> None:
+    plant = Plant(hold_force_n=1.0)
+    params = ProtocolParams(settle_time_s=0.5)
+    machine = machine_for(plant, params)
+    run(machine, plant)
+    settle_t = next(e.t_s for e in machine.events if e.kind == "transition" and e.fields["state_to"] == "settling")
+    outcome_t = next(e.t_s for e in machine.events if e.kind == "outcome")
+    last_slip_t = max(e.t_s for e in machine.events if e.kind == "slip")
+    assert outcome_t - max(settle_t, last_slip_t) >= 0.5 - 1e-9
+
+
+def test_no_contact_when_closing_to_the_minimum_gap() -> None:
+    plant = Plant(width_mm=None)
+    machine = TrialMachine(ProtocolParams(), open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=None)
+    run(machine, plant)
+    result = machine.result
+    assert result.outcome is Outcome.NO_CONTACT
+    assert "minimum gap" in result.reason
+    assert result.force_n is None
+    assert not any(isinstance(c, MoveArm) and c.height_mm > 0 for _, c in plant.commands)
+    assert transitions(machine)[-2:] == ["releasing", "done"]
+
+
+def test_dropped_object_is_lowered_and_released() -> None:
+    plant = Plant(hold_force_n=0.5, drop_at_height_mm=20.0)
+    machine = machine_for(plant)
+    run(machine, plant)
+    result = machine.result
+    assert result.outcome is Outcome.DROPPED
+    assert "lost" in result.reason
+    assert result.force_n is None
+    stop_index = next(i for i, (_, c) in enumerate(plant.commands) if isinstance(c, StopArm))
+    assert any(isinstance(c, MoveArm) and c.height_mm == 0.0 for _, c in plant.commands[stop_index:])
+    assert transitions(machine)[-3:] == ["lowering", "releasing", "done"]
+    assert plant.height_mm == pytest.approx(0.0, abs=0.5)
+
+
+def test_force_limit_is_never_commanded_past() -> None:
+    params = ProtocolParams(force_limit_n=3.0)
+    plant = Plant(hold_force_n=5.0)
+    machine = machine_for(plant, params)
+    run(machine, plant)
+    result = machine.result
+    assert result.outcome is Outcome.FORCE_LIMIT
+    assert result.force_n is None
+    assert result.peak_force_n <= 3.0
+    squeezes = [(60.0 - c.gap_mm) * 0.125 for _, c in plant.commands if isinstance(c, SetGap)]
+    assert max(squeezes) <= 3.0
+
+
+def test_slip_with_gripper_fully_closed_is_a_force_limit() -> None:
+    plant = Plant(width_mm=2.0, hold_force_n=5.0, stiffness_n_per_mm=0.2)
+    machine = machine_for(plant, ProtocolParams(force_limit_n=10.0))
+    run(machine, plant)
+    assert machine.result.outcome is Outcome.FORCE_LIMIT
+    assert "fully closed" in machine.result.reason
+
+
+def test_device_fault_stops_the_arm_and_leaves_safely() -> None:
+    plant = Plant(hold_force_n=3.0)
+    machine = machine_for(plant)
+    while machine.state is not State.LIFTING or plant.height_mm < 10:
+        plant.apply(machine.step(plant.observe()))
+        plant.advance()
+    obs = plant.observe()
+    faulty = Observation(obs.t_s, obs.finger_forces_n, False, obs.gap_mm, obs.height_mm, "gripper: overload")
+    commands = machine.step(faulty)
+    assert StopArm() in commands
+    assert MoveArm(0.0, ProtocolParams().lower_speed_mm_s) in commands
+    plant.apply(commands)
+    plant.advance()
+    run(machine, plant)
+    assert machine.result.outcome is Outcome.DEVICE_FAULT
+    assert machine.result.reason == "gripper: overload"
+
+
+def test_a_state_that_lasts_too_long_is_a_timeout() -> None:
+    plant = Plant(gripper_stuck=True, gap_mm=30.0)
+    machine = machine_for(plant, ProtocolParams(timeouts_s={"opening": 1.0}))
+    run(machine, plant)
+    result = machine.result
+    assert result.outcome is Outcome.TIMEOUT
+    assert "opening" in result.reason
+    # Stuck while leaving too: it still ends, bounded by the releasing timeout.
+    assert machine.done
+
+
+def test_abort_during_the_lift_stops_lowers_and_opens() -> None:
+    plant = Plant(hold_force_n=1.0)
+    machine = machine_for(plant)
+    run(machine, plant, abort_at_s=6.0)
+    result = machine.result
+    assert result.outcome is Outcome.ABORTED
+    assert result.force_n is None
+    assert transitions(machine)[-3:] == ["lowering", "releasing", "done"]
+    assert plant.height_mm == pytest.approx(0.0, abs=0.5)
+    assert plant.gap_mm == pytest.approx(104.0, abs=1.0)
+
+
+def test_every_state_has_a_timeout() -> None:
+    params = ProtocolParams()
+    for state in State:
+        if state is not State.DONE:
+            assert math.isfinite(params.timeout_s(state.value))
+
+
+@pytest.mark.parametrize(
+    ("force_n", "expected_n"),
+    [(0.01, 0.25), (0.25, 0.25), (0.2500000001, 0.25), (0.26, 0.5), (0.75, 0.75), (6.51, 6.75), (7.0, 7.0)],
+)
+def test_ceil_to_step(force_n: float, expected_n: float) -> None:
+    assert ceil_to_step(force_n, 0.25) == expected_n
+
+
+def test_bad_parameters_are_configuration_errors() -> None:
+    with pytest.raises(ConfigurationError, match="start_force_n"):
+        ProtocolParams(start_force_n=-1)
+    with pytest.raises(ConfigurationError, match="below force_limit_n"):
+        ProtocolParams(start_force_n=12.0)
+    with pytest.raises(ConfigurationError, match="unknown protocol parameters"):
+        ProtocolParams().with_overrides(lift_mm=3)
+    with pytest.raises(ConfigurationError, match="trials"):
+        ProtocolParams(trials=0)
