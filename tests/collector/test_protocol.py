@@ -20,10 +20,8 @@ from forcepool.collector.protocol import (
 )
 from forcepool.protocols.errors import ConfigurationError
 
-from .plant import Plant, run
 
-
-def machine_for(plant: Plant, params: ProtocolParams | None = None, width_known: bool = True) -> TrialMachine:
+def machine_for(plant, params: ProtocolParams | None = None, width_known: bool = True) -> TrialMachine:
     return TrialMachine(
         params or ProtocolParams(),
         open_gap_mm=plant.open_gap_mm,
@@ -36,8 +34,8 @@ def transitions(machine: TrialMachine) -> list[str]:
     return [e.fields["state_to"] for e in machine.events if e.kind == "transition"]
 
 
-def test_successful_trial_visits_every_state_in_order() -> None:
-    plant = Plant(hold_force_n=1.6)
+def test_successful_trial_visits_every_state_in_order(make_plant, run) -> None:
+    plant = make_plant(hold_force_n=1.6)
     machine = machine_for(plant)
     run(machine, plant)
     assert transitions(machine) == [s.value for s in State]
@@ -54,8 +52,8 @@ def test_successful_trial_visits_every_state_in_order() -> None:
     assert plant.height_mm == pytest.approx(0.0, abs=0.5)
 
 
-def test_zeroing_happens_with_fingers_open() -> None:
-    plant = Plant()
+def test_zeroing_happens_with_fingers_open(make_plant, run) -> None:
+    plant = make_plant()
     machine = machine_for(plant)
     zero_t = None
     for _ in range(10_000):
@@ -70,8 +68,8 @@ def test_zeroing_happens_with_fingers_open() -> None:
 
 
 @pytest.mark.parametrize("hold_force_n", [0.2, 0.9, 2.0, 4.3, 7.9])
-def test_trial_force_is_the_first_level_that_holds(hold_force_n: float) -> None:
-    plant = Plant(width_mm=90.0, hold_force_n=hold_force_n)
+def test_trial_force_is_the_first_level_that_holds(hold_force_n: float, make_plant, run) -> None:
+    plant = make_plant(width_mm=90.0, hold_force_n=hold_force_n)
     machine = machine_for(plant)
     run(machine, plant)
     result = machine.result
@@ -82,17 +80,17 @@ def test_trial_force_is_the_first_level_that_holds(hold_force_n: float) -> None:
     assert result.slip_events == max(0, math.ceil(round((hold_force_n - result.start_force_n) / 0.25, 9)))
 
 
-def test_start_force_is_not_overshot() -> None:
+def test_start_force_is_not_overshot(make_plant, run) -> None:
     for width_known in (True, False):
-        plant = Plant(hold_force_n=0.1)
+        plant = make_plant(hold_force_n=0.1)
         machine = machine_for(plant, width_known=width_known)
         run(machine, plant)
         start = machine.result.start_force_n
         assert 0.25 <= start <= 0.25 + 0.1
 
 
-def test_force_only_increases_from_contact_to_the_end_of_the_hold() -> None:
-    plant = Plant(hold_force_n=3.0)
+def test_force_only_increases_from_contact_to_the_end_of_the_hold(make_plant, run) -> None:
+    plant = make_plant(hold_force_n=3.0)
     machine = machine_for(plant)
     run(machine, plant)
     start_t = next(e.t_s for e in machine.events if e.kind == "start_force")
@@ -104,10 +102,10 @@ def test_force_only_increases_from_contact_to_the_end_of_the_hold() -> None:
     assert set(steps) == {2.0}
 
 
-def test_one_slip_is_not_counted_twice_within_the_refractory_window() -> None:
+def test_one_slip_is_not_counted_twice_within_the_refractory_window(make_plant, run) -> None:
     params = ProtocolParams(slip_refractory_s=0.2)
     machine = TrialMachine(params, open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=60.0)
-    plant = Plant(hold_force_n=0.0)
+    plant = make_plant(hold_force_n=0.0)
     # Drive to the lift with a plant that never slips, then feed a slip flag by hand.
     while machine.state is not State.LIFTING:
         plant.apply(machine.step(plant.observe()))
@@ -123,8 +121,8 @@ def test_one_slip_is_not_counted_twice_within_the_refractory_window() -> None:
     assert machine.slip_events == 2
 
 
-def test_settling_waits_for_a_quiet_window_after_the_last_slip() -> None:
-    plant = Plant(hold_force_n=1.0)
+def test_settling_waits_for_a_quiet_window_after_the_last_slip(make_plant, run) -> None:
+    plant = make_plant(hold_force_n=1.0)
     params = ProtocolParams(settle_time_s=0.5)
     machine = machine_for(plant, params)
     run(machine, plant)
@@ -134,8 +132,8 @@ def test_settling_waits_for_a_quiet_window_after_the_last_slip() -> None:
     assert outcome_t - max(settle_t, last_slip_t) >= 0.5 - 1e-9
 
 
-def test_no_contact_when_closing_to_the_minimum_gap() -> None:
-    plant = Plant(width_mm=None)
+def test_no_contact_when_closing_to_the_minimum_gap(make_plant, run) -> None:
+    plant = make_plant(width_mm=None)
     machine = TrialMachine(ProtocolParams(), open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=None)
     run(machine, plant)
     result = machine.result
@@ -146,8 +144,8 @@ def test_no_contact_when_closing_to_the_minimum_gap() -> None:
     assert transitions(machine)[-2:] == ["releasing", "done"]
 
 
-def test_dropped_object_is_lowered_and_released() -> None:
-    plant = Plant(hold_force_n=0.5, drop_at_height_mm=20.0)
+def test_dropped_object_is_lowered_and_released(make_plant, run) -> None:
+    plant = make_plant(hold_force_n=0.5, drop_at_height_mm=20.0)
     machine = machine_for(plant)
     run(machine, plant)
     result = machine.result
@@ -160,9 +158,9 @@ def test_dropped_object_is_lowered_and_released() -> None:
     assert plant.height_mm == pytest.approx(0.0, abs=0.5)
 
 
-def test_force_limit_is_never_commanded_past() -> None:
+def test_force_limit_is_never_commanded_past(make_plant, run) -> None:
     params = ProtocolParams(force_limit_n=3.0)
-    plant = Plant(hold_force_n=5.0)
+    plant = make_plant(hold_force_n=5.0)
     machine = machine_for(plant, params)
     run(machine, plant)
     result = machine.result
@@ -173,16 +171,16 @@ def test_force_limit_is_never_commanded_past() -> None:
     assert max(squeezes) <= 3.0
 
 
-def test_slip_with_gripper_fully_closed_is_a_force_limit() -> None:
-    plant = Plant(width_mm=2.0, hold_force_n=5.0, stiffness_n_per_mm=0.2)
+def test_slip_with_gripper_fully_closed_is_a_force_limit(make_plant, run) -> None:
+    plant = make_plant(width_mm=2.0, hold_force_n=5.0, stiffness_n_per_mm=0.2)
     machine = machine_for(plant, ProtocolParams(force_limit_n=10.0))
     run(machine, plant)
     assert machine.result.outcome is Outcome.FORCE_LIMIT
     assert "fully closed" in machine.result.reason
 
 
-def test_device_fault_stops_the_arm_and_leaves_safely() -> None:
-    plant = Plant(hold_force_n=3.0)
+def test_device_fault_stops_the_arm_and_leaves_safely(make_plant, run) -> None:
+    plant = make_plant(hold_force_n=3.0)
     machine = machine_for(plant)
     while machine.state is not State.LIFTING or plant.height_mm < 10:
         plant.apply(machine.step(plant.observe()))
@@ -199,8 +197,8 @@ def test_device_fault_stops_the_arm_and_leaves_safely() -> None:
     assert machine.result.reason == "gripper: overload"
 
 
-def test_a_state_that_lasts_too_long_is_a_timeout() -> None:
-    plant = Plant(gripper_stuck=True, gap_mm=30.0)
+def test_a_state_that_lasts_too_long_is_a_timeout(make_plant, run) -> None:
+    plant = make_plant(gripper_stuck=True, gap_mm=30.0)
     machine = machine_for(plant, ProtocolParams(timeouts_s={"opening": 1.0}))
     run(machine, plant)
     result = machine.result
@@ -210,8 +208,8 @@ def test_a_state_that_lasts_too_long_is_a_timeout() -> None:
     assert machine.done
 
 
-def test_abort_during_the_lift_stops_lowers_and_opens() -> None:
-    plant = Plant(hold_force_n=1.0)
+def test_abort_during_the_lift_stops_lowers_and_opens(make_plant, run) -> None:
+    plant = make_plant(hold_force_n=1.0)
     machine = machine_for(plant)
     run(machine, plant, abort_at_s=6.0)
     result = machine.result
@@ -222,7 +220,7 @@ def test_abort_during_the_lift_stops_lowers_and_opens() -> None:
     assert plant.gap_mm == pytest.approx(104.0, abs=1.0)
 
 
-def test_every_state_has_a_timeout() -> None:
+def test_every_state_has_a_timeout(make_plant, run) -> None:
     params = ProtocolParams()
     for state in State:
         if state is not State.DONE:
@@ -233,11 +231,11 @@ def test_every_state_has_a_timeout() -> None:
     ("force_n", "expected_n"),
     [(0.01, 0.25), (0.25, 0.25), (0.2500000001, 0.25), (0.26, 0.5), (0.75, 0.75), (6.51, 6.75), (7.0, 7.0)],
 )
-def test_ceil_to_step(force_n: float, expected_n: float) -> None:
+def test_ceil_to_step(force_n: float, expected_n: float, make_plant, run) -> None:
     assert ceil_to_step(force_n, 0.25) == expected_n
 
 
-def test_bad_parameters_are_configuration_errors() -> None:
+def test_bad_parameters_are_configuration_errors(make_plant, run) -> None:
     with pytest.raises(ConfigurationError, match="start_force_n"):
         ProtocolParams(start_force_n=-1)
     with pytest.raises(ConfigurationError, match="below force_limit_n"):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import pytest
+
 from forcepool.collector.protocol import (
     CaptureImage,
     Command,
@@ -82,7 +84,9 @@ class Plant:
             self.dropped = True
 
 
-def run(machine: TrialMachine, plant: Plant, max_steps: int = 200_000, abort_at_s: float | None = None) -> Plant:
+def run_to_end(
+    machine: TrialMachine, plant: Plant, max_steps: int = 200_000, abort_at_s: float | None = None
+) -> Plant:
     """Step machine and plant together until the trial ends."""
     for _ in range(max_steps):
         if abort_at_s is not None and plant.t_s >= abort_at_s:
@@ -93,3 +97,15 @@ def run(machine: TrialMachine, plant: Plant, max_steps: int = 200_000, abort_at_
             return plant
         plant.advance()
     raise AssertionError("the trial did not end")
+
+
+@pytest.fixture
+def make_plant() -> type[Plant]:
+    """The plant class, to build one per test."""
+    return Plant
+
+
+@pytest.fixture
+def run() -> object:
+    """Step a machine and a plant together until the trial ends."""
+    return run_to_end
