@@ -1,0 +1,105 @@
+"""Every knob of the simulated rig, with its default, in one frozen dataclass.
+
+Units live in the names: ``_s`` seconds, ``_mm`` millimetres, ``_n`` newtons, ``_kg`` kilograms, ``_n_per_m``
+newtons per metre, ``_mm_s`` millimetres per second, ``_px`` pixels, ``_deg`` degrees.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from forcepool.protocols.errors import ConfigurationError
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """The physics, actuator, sensor and camera settings of the simulated rig.
+
+    pad_stiffness_n_per_m is the spring K of each compliant finger. With the soft pad contact in series
+    (contact_stiffness), the default makes a 2 mm tightening of the commanded inter-finger gap (1 mm per pad) raise
+    the grasp force, the sum of both fingers' normal forces, by about 0.25 N; this was measured, not derived, because
+    Bullet's soft contact spreads its stiffness over the contact points.
+    """
+
+    # Physics.
+    time_step_s: float = 1.0 / 500.0
+    solver_iterations: int = 20
+    gravity_m_s2: float = 9.81
+
+    # Compliant finger pads.
+    pad_stiffness_n_per_m: float = 128.0
+    pad_mass_kg: float = 0.05
+    pad_contact_stiffness: float = 2000.0
+    pad_contact_damping: float = 5.0
+    pad_friction: float = 1.0
+    pad_thickness_mm: float = 10.0
+    pad_depth_mm: float = 30.0
+    pad_height_mm: float = 30.0
+
+    # Gripper.
+    open_gap_mm: float = 104.0
+    min_gap_mm: float = 0.0
+    gripper_speed_mm_s: float = 40.0
+
+    # Arm (the lift carriage).
+    arm_accel_mm_s2: float = 100.0
+    arm_max_speed_mm_s: float = 100.0
+    arm_max_force_n: float = 2000.0
+    carriage_mass_kg: float = 0.5
+    arm_position_gain_per_s: float = 20.0
+
+    # Scene.
+    table_friction: float = 0.5
+    grasp_height_max_mm: float = 60.0
+
+    # Tactile sensing.
+    force_noise_n: float = 0.01
+    slip_speed_threshold_mm_s: float = 1.0
+    slip_window_s: float = 0.02
+
+    # Wrist camera.
+    camera_width_px: int = 640
+    camera_height_px: int = 480
+    camera_fov_deg: float = 60.0
+    camera_height_above_pads_mm: float = 250.0
+    camera_near_mm: float = 10.0
+    camera_far_mm: float = 2000.0
+
+    def __post_init__(self) -> None:
+        problems = []
+        positive = (
+            "time_step_s", "pad_stiffness_n_per_m", "pad_mass_kg", "pad_contact_stiffness", "open_gap_mm",
+            "gripper_speed_mm_s", "arm_accel_mm_s2", "arm_max_speed_mm_s", "arm_max_force_n", "carriage_mass_kg",
+            "slip_window_s", "pad_thickness_mm", "pad_depth_mm", "pad_height_mm", "camera_fov_deg",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0:
+                problems.append(f"{name} must be positive, got {getattr(self, name)}")
+        if self.solver_iterations < 1:
+            problems.append(f"solver_iterations must be at least 1, got {self.solver_iterations}")
+        if self.min_gap_mm >= self.open_gap_mm:
+            problems.append(f"min_gap_mm ({self.min_gap_mm}) must be below open_gap_mm ({self.open_gap_mm})")
+        if self.force_noise_n < 0:
+            problems.append(f"force_noise_n must not be negative, got {self.force_noise_n}")
+        if self.camera_width_px < 1 or self.camera_height_px < 1:
+            problems.append("camera_width_px and camera_height_px must be at least 1")
+        if problems:
+            raise ConfigurationError("invalid sim settings: " + "; ".join(problems))
+
+    @classmethod
+    def from_overrides(cls, **overrides: Any) -> "SimSettings":
+        """The defaults with the given fields replaced; an unknown field is a ConfigurationError naming it."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ConfigurationError(
+                f"unknown sim setting(s): {', '.join(unknown)}; known settings: {', '.join(sorted(known))}"
+            )
+        return cls(**overrides)
+
+    @property
+    def slip_window_steps(self) -> int:
+        """How many physics steps the slip detector averages over (at least 1)."""
+        return max(1, round(self.slip_window_s / self.time_step_s))

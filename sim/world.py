@@ -1,0 +1,411 @@
+"""The PyBullet world of the simulated rig: a table, a floating compliant gripper on a lift carriage, one object.
+
+The physics follows the recipe in DESIGN.md ("What the simulation can do"):
+
+- each finger pad sits on a prismatic joint along x with its motor disabled (velocity control, force 0); a spring
+  ``F = K (q_cmd - q) - c q'`` with ``c = 2 sqrt(K m_pad)`` is applied every step, clamped to ``force_limit_n / 2``
+  per pad so that no command drives the grasp force past the rig's force limit (like a servo's current ceiling);
+- soft contact (contactStiffness, contactDamping) on the pads only; frictionAnchor on the pads and on the object
+  (on the pads alone, a 5 g tall box crept down at about 1 mm/s at 1.1 x m g / mu); the pads have friction 1.0 and
+  the object its own coefficient (Bullet multiplies the two);
+- deterministicOverlappingPairs and a fixed solver iteration count, so a run is bit-identical for a seed.
+
+Frames and units: the table top is the plane z = 0, the grasp closes along x, pad joint positions are the pad
+centres' x in metres (Bullet's unit); every public method speaks millimetres, newtons, seconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+
+from forcepool.drivers.interfaces import PhysicalObject
+from forcepool.protocols.errors import ConfigurationError
+from forcepool.sim.settings import SimSettings
+
+_MM = 1e-3
+_SHAPES = ("box", "cylinder", "sphere")
+_TABLE_HALF_EXTENTS_M = (0.4, 0.4, 0.02)
+_TABLE_RGBA = (0.72, 0.62, 0.48, 1.0)
+_PAD_RGBA = (0.15, 0.15, 0.18, 1.0)
+
+CARRIAGE_JOINT = 0
+LEFT_PAD_JOINT = 1
+RIGHT_PAD_JOINT = 2
+_ALL_JOINTS = [CARRIAGE_JOINT, LEFT_PAD_JOINT, RIGHT_PAD_JOINT]
+_PAD_JOINTS = [LEFT_PAD_JOINT, RIGHT_PAD_JOINT]
+
+
+class SimWorld:
+    """The PyBullet scene and its actuators; one :meth:`step` advances it by ``settings.time_step_s``.
+
+    The world owns the actuator state (the pad spring targets ramping toward the commanded gap, the carriage's
+    motion profile) so that the device backends are thin views onto it. Readings are cached per step: the joint
+    states and the object's velocity are read once after each step, the contact forces at most once per step.
+    """
+
+    def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
+        """Connect a DIRECT PyBullet client and build the table and the gripper (no object yet)."""
+        if not force_limit_n > 0:
+            raise ConfigurationError(f"force_limit_n must be positive, got {force_limit_n}")
+        self.settings = settings
+        self.force_limit_n = float(force_limit_n)
+        self._client: int | None = pb.connect(pb.DIRECT)
+        c = self._client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=settings.time_step_s,
+            numSolverIterations=settings.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        pb.setGravity(0.0, 0.0, -settings.gravity_m_s2, physicsClientId=c)
+
+        self._dt = settings.time_step_s
+        self._k = settings.pad_stiffness_n_per_m
+        self._c = 2.0 * math.sqrt(settings.pad_stiffness_n_per_m * settings.pad_mass_kg)
+        self._pad_force_cap_n = self.force_limit_n / 2.0
+        self._half_thickness_m = settings.pad_thickness_mm * _MM / 2.0
+        self._slip_n = settings.slip_window_steps
+        self._shape_cache: dict[tuple[str, tuple[float, ...]], int] = {}
+
+        self.table_id = self._build_table()
+        self.gripper_id = self._build_gripper()
+        self.object_id: int | None = None
+        self.object: PhysicalObject | None = None
+        self.grasp_height_mm = 0.0
+        self.step_count = 0
+        self._reset_actuators()
+
+    # ----------------------------------------------------------------------------------------------- building
+    def _build_table(self) -> int:
+        c = self._client
+        he = _TABLE_HALF_EXTENTS_M
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=he, physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=he, rgbaColor=_TABLE_RGBA, physicsClientId=c)
+        table = pb.createMultiBody(
+            baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+            basePosition=(0.0, 0.0, -he[2]), physicsClientId=c,
+        )
+        pb.changeDynamics(table, -1, lateralFriction=self.settings.table_friction, restitution=0.0,
+                          physicsClientId=c)
+        return table
+
+    def _build_gripper(self) -> int:
+        s, c = self.settings, self._client
+        pad_he = (s.pad_thickness_mm * _MM / 2, s.pad_depth_mm * _MM / 2, s.pad_height_mm * _MM / 2)
+        pad_col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=pad_he, physicsClientId=c)
+        pad_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=pad_he, rgbaColor=_PAD_RGBA, physicsClientId=c)
+        # The carriage has a collision shape only so that Bullet gives it a sensible inertia; it collides with
+        # nothing (its filter mask is cleared below) and is invisible, so it neither hits tall objects nor hides
+        # the object from the wrist camera.
+        carriage_col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(0.03, 0.03, 0.01), physicsClientId=c)
+        open_q = self._pad_q_for_gap(s.open_gap_mm)
+        gripper = pb.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=-1,
+            baseVisualShapeIndex=-1,
+            basePosition=(0.0, 0.0, 0.1),
+            linkMasses=[s.carriage_mass_kg, s.pad_mass_kg, s.pad_mass_kg],
+            linkCollisionShapeIndices=[carriage_col, pad_col, pad_col],
+            linkVisualShapeIndices=[-1, pad_vis, pad_vis],
+            linkPositions=[(0.0, 0.0, 0.0)] * 3,
+            linkOrientations=[(0.0, 0.0, 0.0, 1.0)] * 3,
+            linkInertialFramePositions=[(0.0, 0.0, 0.0)] * 3,
+            linkInertialFrameOrientations=[(0.0, 0.0, 0.0, 1.0)] * 3,
+            linkParentIndices=[0, 1, 1],
+            linkJointTypes=[pb.JOINT_PRISMATIC] * 3,
+            linkJointAxis=[(0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (1.0, 0.0, 0.0)],
+            useMaximalCoordinates=False,
+            physicsClientId=c,
+        )
+        pb.setCollisionFilterGroupMask(gripper, CARRIAGE_JOINT, 0, 0, physicsClientId=c)
+        for link in _ALL_JOINTS:
+            pb.changeDynamics(gripper, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                              physicsClientId=c)
+        for pad in _PAD_JOINTS:
+            pb.changeDynamics(
+                gripper, pad,
+                lateralFriction=s.pad_friction,
+                contactStiffness=s.pad_contact_stiffness,
+                contactDamping=s.pad_contact_damping,
+                frictionAnchor=1,
+                restitution=0.0,
+                physicsClientId=c,
+            )
+            # The pads may reach below the table top for short objects; they touch only the object.
+            pb.setCollisionFilterPair(self.table_id, gripper, -1, pad, 0, physicsClientId=c)
+        pb.resetJointState(gripper, LEFT_PAD_JOINT, open_q[0], physicsClientId=c)
+        pb.resetJointState(gripper, RIGHT_PAD_JOINT, open_q[1], physicsClientId=c)
+        return gripper
+
+    def _object_shapes(self, obj: PhysicalObject) -> tuple[int, int, float]:
+        """Collision shape, visual shape and the height of its centre above the table, in metres."""
+        c = self._client
+        size_m = tuple(v * _MM for v in obj.size_mm)
+        key = (obj.shape, size_m)
+        if obj.shape == "box":
+            he = (size_m[0] / 2, size_m[1] / 2, size_m[2] / 2)
+            col_args: dict = {"halfExtents": he}
+            vis_args: dict = {"halfExtents": he}
+            centre_z = he[2]
+            geom = pb.GEOM_BOX
+        elif obj.shape == "cylinder":
+            col_args = {"radius": size_m[0] / 2, "height": size_m[1]}
+            vis_args = {"radius": size_m[0] / 2, "length": size_m[1]}
+            centre_z = size_m[1] / 2
+            geom = pb.GEOM_CYLINDER
+        else:
+            col_args = {"radius": size_m[0] / 2}
+            vis_args = {"radius": size_m[0] / 2}
+            centre_z = size_m[0] / 2
+            geom = pb.GEOM_SPHERE
+        if key not in self._shape_cache:
+            self._shape_cache[key] = pb.createCollisionShape(geom, physicsClientId=c, **col_args)
+        vis = pb.createVisualShape(geom, rgbaColor=obj.rgba, physicsClientId=c, **vis_args)
+        return self._shape_cache[key], vis, centre_z
+
+    @staticmethod
+    def _check_object(obj: PhysicalObject, open_gap_mm: float) -> None:
+        expected = {"box": 3, "cylinder": 2, "sphere": 1}
+        if obj.shape not in _SHAPES:
+            raise ConfigurationError(f"object {obj.object_id!r}: shape {obj.shape!r} is not one of {_SHAPES}")
+        if len(obj.size_mm) != expected[obj.shape] or not all(v > 0 for v in obj.size_mm):
+            raise ConfigurationError(
+                f"object {obj.object_id!r}: a {obj.shape} needs {expected[obj.shape]} positive size_mm values, "
+                f"got {obj.size_mm}"
+            )
+        if not obj.mass_g > 0:
+            raise ConfigurationError(f"object {obj.object_id!r}: mass_g must be positive, got {obj.mass_g}")
+        if not obj.friction > 0:
+            raise ConfigurationError(f"object {obj.object_id!r}: friction must be positive, got {obj.friction}")
+        if obj.grasp_width_mm >= open_gap_mm - 2.0:
+            raise ConfigurationError(
+                f"object {obj.object_id!r} is {obj.grasp_width_mm} mm wide; the open gripper spans only "
+                f"{open_gap_mm} mm"
+            )
+
+    # ----------------------------------------------------------------------------------------------- trials
+    def place_object(self, obj: PhysicalObject) -> None:
+        """Reset the scene for a new trial with ``obj`` standing on the table centred between the open pads.
+
+        The pads are opened, the carriage is at height 0, and the pads' vertical centre is at the grasp height:
+        the object's mid-height, but no higher than ``settings.grasp_height_max_mm``. The sim clock keeps running.
+        """
+        s, c = self.settings, self._client
+        self._check_object(obj, s.open_gap_mm)
+        if self.object_id is not None:
+            pb.removeBody(self.object_id, physicsClientId=c)
+            self.object_id = None
+        self.grasp_height_mm = min(obj.height_mm / 2.0, s.grasp_height_max_mm)
+        pb.resetBasePositionAndOrientation(
+            self.gripper_id, (0.0, 0.0, self.grasp_height_mm * _MM), (0.0, 0.0, 0.0, 1.0), physicsClientId=c
+        )
+        col, vis, centre_z = self._object_shapes(obj)
+        body = pb.createMultiBody(
+            baseMass=obj.mass_g * 1e-3, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+            basePosition=(0.0, 0.0, centre_z), physicsClientId=c,
+        )
+        pb.changeDynamics(
+            body, -1, lateralFriction=obj.friction, restitution=0.0, linearDamping=0.0, angularDamping=0.0,
+            rollingFriction=0.0, spinningFriction=0.0, frictionAnchor=1, physicsClientId=c,
+        )
+        self.object_id = body
+        self.object = obj
+        self._reset_actuators()
+
+    def _reset_actuators(self) -> None:
+        """Open the pads, put the carriage at 0 and (re)set every motor: restoring a state does not restore them."""
+        s, c, g = self.settings, self._client, self.gripper_id
+        open_q = self._pad_q_for_gap(s.open_gap_mm)
+        pb.resetJointState(g, CARRIAGE_JOINT, 0.0, 0.0, physicsClientId=c)
+        pb.resetJointState(g, LEFT_PAD_JOINT, open_q[0], 0.0, physicsClientId=c)
+        pb.resetJointState(g, RIGHT_PAD_JOINT, open_q[1], 0.0, physicsClientId=c)
+        pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.VELOCITY_CONTROL, targetVelocities=[0.0, 0.0],
+                                     forces=[0.0, 0.0], physicsClientId=c)
+        pb.setJointMotorControl2(g, CARRIAGE_JOINT, pb.VELOCITY_CONTROL, targetVelocity=0.0,
+                                 force=s.arm_max_force_n, physicsClientId=c)
+        self._gap_goal_mm = s.open_gap_mm
+        self._gap_target_mm = s.open_gap_mm
+        self._arm_goal_m: float | None = None
+        self._arm_speed_m_s = 0.0
+        self._arm_ref_m = 0.0
+        self._arm_ref_vel_m_s = 0.0
+        self._arm_cmd_vel_m_s = 0.0
+        self._rel_speeds = [0.0] * self._slip_n
+        self._rel_index = 0
+        self._refresh()
+
+    # ----------------------------------------------------------------------------------------------- actuators
+    def _pad_q_for_gap(self, gap_mm: float) -> tuple[float, float]:
+        half = gap_mm * _MM / 2.0 + self.settings.pad_thickness_mm * _MM / 2.0
+        return -half, half
+
+    def command_gap_mm(self, gap_mm: float) -> None:
+        """Set the gap the pad spring targets ramp toward at ``gripper_speed_mm_s`` (clamped to the gripper range)."""
+        s = self.settings
+        self._gap_goal_mm = min(max(float(gap_mm), s.min_gap_mm), s.open_gap_mm)
+
+    @property
+    def gap_goal_mm(self) -> float:
+        """The last commanded gap (after clamping to the gripper's range)."""
+        return self._gap_goal_mm
+
+    @property
+    def gap_target_mm(self) -> float:
+        """Where the pad springs are anchored now: the commanded gap, reached at the gripper speed."""
+        return self._gap_target_mm
+
+    def move_carriage(self, height_mm: float, speed_mm_s: float) -> None:
+        """Start moving the carriage to ``height_mm`` (relative to the grasp pose) at up to ``speed_mm_s``."""
+        if not speed_mm_s > 0:
+            raise ConfigurationError(f"speed_mm_s must be positive, got {speed_mm_s}")
+        self._arm_goal_m = float(height_mm) * _MM
+        self._arm_speed_m_s = min(float(speed_mm_s), self.settings.arm_max_speed_mm_s) * _MM
+
+    def stop_carriage(self) -> None:
+        """Stop the carriage now and hold the height it has reached."""
+        self._arm_goal_m = None
+        self._arm_ref_m = self._q[CARRIAGE_JOINT]
+        self._arm_ref_vel_m_s = 0.0
+
+    def _advance_arm_reference(self) -> float:
+        """Advance the carriage's motion profile by one step; the velocity command for the carriage motor."""
+        dt = self._dt
+        goal = self._arm_goal_m
+        if goal is not None:
+            accel = self.settings.arm_accel_mm_s2 * _MM
+            dist = goal - self._arm_ref_m
+            wanted = math.copysign(min(self._arm_speed_m_s, math.sqrt(2.0 * accel * abs(dist))), dist)
+            dv = accel * dt
+            vel = self._arm_ref_vel_m_s
+            vel = min(max(wanted, vel - dv), vel + dv)
+            step = vel * dt
+            if abs(step) >= abs(dist) or (abs(dist) < 1e-7 and abs(vel) <= dv):
+                self._arm_ref_m = goal
+                self._arm_ref_vel_m_s = 0.0
+                self._arm_goal_m = None
+            else:
+                self._arm_ref_m += step
+                self._arm_ref_vel_m_s = vel
+        gain = self.settings.arm_position_gain_per_s
+        return self._arm_ref_vel_m_s + gain * (self._arm_ref_m - self._q[CARRIAGE_JOINT])
+
+    # ----------------------------------------------------------------------------------------------- stepping
+    def step(self) -> None:
+        """Ramp the pad targets, apply the pad springs and the carriage command, and step the physics once."""
+        c, g = self._client, self.gripper_id
+        # Pad spring targets move toward the commanded gap at the gripper's speed.
+        max_move = self.settings.gripper_speed_mm_s * self._dt
+        diff = self._gap_goal_mm - self._gap_target_mm
+        if diff > max_move:
+            self._gap_target_mm += max_move
+        elif diff < -max_move:
+            self._gap_target_mm -= max_move
+        else:
+            self._gap_target_mm = self._gap_goal_mm
+        q_left_cmd, q_right_cmd = self._pad_q_for_gap(self._gap_target_mm)
+        k, damp, cap = self._k, self._c, self._pad_force_cap_n
+        q, qd = self._q, self._qd
+        f_left = k * (q_left_cmd - q[LEFT_PAD_JOINT]) - damp * qd[LEFT_PAD_JOINT]
+        f_right = k * (q_right_cmd - q[RIGHT_PAD_JOINT]) - damp * qd[RIGHT_PAD_JOINT]
+        f_left = cap if f_left > cap else (-cap if f_left < -cap else f_left)
+        f_right = cap if f_right > cap else (-cap if f_right < -cap else f_right)
+        pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=[f_left, f_right],
+                                     physicsClientId=c)
+        vel_cmd = self._advance_arm_reference()
+        if vel_cmd != self._arm_cmd_vel_m_s:
+            pb.setJointMotorControl2(g, CARRIAGE_JOINT, pb.VELOCITY_CONTROL, targetVelocity=vel_cmd,
+                                     force=self.settings.arm_max_force_n, physicsClientId=c)
+            self._arm_cmd_vel_m_s = vel_cmd
+        pb.stepSimulation(physicsClientId=c)
+        self.step_count += 1
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """Read the joint states and the object's velocity once; note the relative vertical speed for slip."""
+        c = self._client
+        states = pb.getJointStates(self.gripper_id, _ALL_JOINTS, physicsClientId=c)
+        self._q = [st[0] for st in states]
+        self._qd = [st[1] for st in states]
+        self._contacts_step = -1
+        if self.object_id is not None:
+            vz = pb.getBaseVelocity(self.object_id, physicsClientId=c)[0][2]
+            rel = abs(vz - self._qd[CARRIAGE_JOINT]) * 1e3
+        else:
+            rel = 0.0
+        self._rel_speeds[self._rel_index] = rel
+        self._rel_index = (self._rel_index + 1) % self._slip_n
+
+    # ----------------------------------------------------------------------------------------------- readings
+    @property
+    def time_s(self) -> float:
+        """Simulated seconds since the world was built: steps times the time step."""
+        return self.step_count * self._dt
+
+    def gap_mm(self) -> float:
+        """The measured distance between the pad faces now."""
+        q = self._q
+        return (q[RIGHT_PAD_JOINT] - q[LEFT_PAD_JOINT]) * 1e3 - self.settings.pad_thickness_mm
+
+    def carriage_height_mm(self) -> float:
+        """The measured carriage height now, relative to the grasp pose."""
+        return self._q[CARRIAGE_JOINT] * 1e3
+
+    def pad_forces_n(self) -> tuple[float, float]:
+        """The contact normal force between each pad (left, right) and the object, noise-free, cached per step."""
+        if self._contacts_step != self.step_count:
+            self._contacts_step = self.step_count
+            if self.object_id is None:
+                self._pad_forces = (0.0, 0.0)
+            else:
+                c, g, o = self._client, self.gripper_id, self.object_id
+                left = pb.getContactPoints(g, o, LEFT_PAD_JOINT, -1, physicsClientId=c)
+                right = pb.getContactPoints(g, o, RIGHT_PAD_JOINT, -1, physicsClientId=c)
+                self._pad_forces = (sum(pt[9] for pt in left), sum(pt[9] for pt in right))
+        return self._pad_forces
+
+    def relative_speed_mm_s(self) -> float:
+        """The object's vertical speed relative to the pads, averaged over the slip window."""
+        return sum(self._rel_speeds) / self._slip_n
+
+    def object_position_mm(self) -> tuple[float, float, float]:
+        """The object's centre now (x, y, z above the table top); zeros when there is no object."""
+        if self.object_id is None:
+            return (0.0, 0.0, 0.0)
+        pos = pb.getBasePositionAndOrientation(self.object_id, physicsClientId=self._client)[0]
+        return (pos[0] * 1e3, pos[1] * 1e3, pos[2] * 1e3)
+
+    def render(self) -> np.ndarray:
+        """A top-down RGB image from the wrist camera above the pads, (height, width, 3) uint8."""
+        s, c = self.settings, self._client
+        pad_z_m = (self.grasp_height_mm + self.carriage_height_mm()) * _MM
+        eye = (0.0, 0.0, pad_z_m + s.camera_height_above_pads_mm * _MM)
+        view = pb.computeViewMatrix(eye, (0.0, 0.0, pad_z_m - 1.0), (0.0, 1.0, 0.0), physicsClientId=c)
+        proj = pb.computeProjectionMatrixFOV(
+            s.camera_fov_deg, s.camera_width_px / s.camera_height_px, s.camera_near_mm * _MM,
+            s.camera_far_mm * _MM, physicsClientId=c,
+        )
+        _, _, rgba, _, _ = pb.getCameraImage(
+            s.camera_width_px, s.camera_height_px, view, proj, renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=c,
+        )
+        image = np.asarray(rgba, dtype=np.uint8).reshape(s.camera_height_px, s.camera_width_px, 4)
+        return np.ascontiguousarray(image[:, :, :3])
+
+    # ----------------------------------------------------------------------------------------------- teardown
+    @property
+    def connected(self) -> bool:
+        """Whether the PyBullet client is still connected."""
+        return self._client is not None
+
+    def close(self) -> None:
+        """Disconnect PyBullet. Safe to call more than once."""
+        if self._client is not None:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            finally:
+                self._client = None
