@@ -1,0 +1,495 @@
+"""The experience pool: every measurement session of every object, on disk, written atomically.
+
+Layout of a pool rooted at ``<root>``::
+
+    <root>/objects/<object_id>/sessions/<session_id>/session.json
+                                                    images/trial-<n>.png
+                                                    logs/trial-<n>.mcap
+    <root>/.staging/<session_id>/                   a session being written (never listed)
+
+A session is built in ``.staging`` and moved into place with one ``os.rename`` after its files and its
+``session.json`` are fsynced, so a process killed at any instant leaves a pool that lists and loads with no
+half-written session. Sessions are never overwritten: re-measuring an object adds a session. Session ids sort
+by creation time (UTC timestamp with microseconds, then a short random suffix).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import re
+import secrets
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from forcepool.protocols.errors import PoolError
+
+__all__ = [
+    "FORMAT_VERSION",
+    "POOL_TABLE_COLUMNS",
+    "Pool",
+    "SessionBuilder",
+    "SessionRecord",
+    "TrialRecord",
+    "load_pool_table",
+    "new_session_id",
+]
+
+logger = logging.getLogger(__name__)
+
+#: The version of session.json this code writes and the newest it reads.
+FORMAT_VERSION = 1
+SESSION_FILE = "session.json"
+STAGING_DIR = ".staging"
+OBJECTS_DIR = "objects"
+SESSIONS_DIR = "sessions"
+SESSION_STATUSES = ("measured", "needs_teleop", "aborted")
+POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n",
+                      "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
+_RESERVED_KEYS = ("session_id", "format_version")
+_OBJECT_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
+_RECORD_KEYS: dict[str, tuple[type, ...]] = {
+    "object": (dict,), "protocol": (dict,), "rig": (dict,), "seed": (int,), "started_at": (str,),
+    "ended_at": (str,), "source": (str,), "status": (str,), "f_star_n": (float, int, type(None)),
+    "failure_reason": (str, type(None)), "trials": (list,),
+}
+_TRIAL_KEYS: dict[str, tuple[type, ...]] = {
+    "index": (int,), "status": (str,), "force_n": (float, int, type(None)), "slip_events": (int,),
+    "tightenings": (int,), "protocol_time_s": (float, int), "image": (str, type(None)), "log": (str,),
+    "reason": (str, type(None)),
+}
+
+_id_lock = threading.Lock()
+_last_stamp: list[datetime] = [datetime.min.replace(tzinfo=timezone.utc)]
+
+
+def new_session_id(now: datetime | None = None) -> str:
+    """A new session id, e.g. ``20260101T120000123456Z-3fa2c1``: UTC time with microseconds, then 6 random hex
+    digits. Ids made by one process are strictly increasing, so they sort in creation order."""
+    with _id_lock:
+        stamp = (now or datetime.now(timezone.utc)).astimezone(timezone.utc)
+        if stamp <= _last_stamp[0]:
+            stamp = _last_stamp[0] + timedelta(microseconds=1)
+        _last_stamp[0] = stamp
+    return stamp.strftime("%Y%m%dT%H%M%S%fZ") + "-" + secrets.token_hex(3)
+
+
+def _type_names(types: tuple[type, ...]) -> str:
+    return " or ".join("null" if t is type(None) else t.__name__ for t in types)
+
+
+def _check_type(where: str, key: str, value: Any, types: tuple[type, ...]) -> None:
+    if isinstance(value, bool) and bool not in types:
+        raise PoolError(f"{where}: {key!r} must be {_type_names(types)}, got bool")
+    if not isinstance(value, types):
+        raise PoolError(f"{where}: {key!r} must be {_type_names(types)}, got {type(value).__name__} {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise PoolError(f"{where}: {key!r} must be finite, got {value!r}")
+
+
+def _check_time(where: str, key: str, value: str) -> datetime:
+    try:
+        parsed = datetime.fromisoformat(value)
+    except ValueError:
+        raise PoolError(f"{where}: {key!r} must be an ISO 8601 time, got {value!r}") from None
+    if parsed.utcoffset() != timedelta(0):
+        raise PoolError(f"{where}: {key!r} must be in UTC (offset Z or +00:00), got {value!r}")
+    return parsed
+
+
+def validate_record(record: Mapping[str, Any], where: str = "session record") -> None:
+    """Check a session record's required keys and their types; raise PoolError naming the key otherwise.
+
+    Paths (trials' ``image`` and ``log``) are checked for type only here.
+    """
+    if not isinstance(record, Mapping):
+        raise PoolError(f"{where}: must be a dict, got {type(record).__name__}")
+    for key, types in _RECORD_KEYS.items():
+        if key not in record:
+            raise PoolError(f"{where}: missing key {key!r}")
+        _check_type(where, key, record[key], types)
+    if not isinstance(record["object"].get("id"), str):
+        raise PoolError(f"{where}: 'object' must hold the catalog snapshot with its 'id'")
+    if "version" not in record["protocol"]:
+        raise PoolError(f"{where}: 'protocol' must include 'version'")
+    started = _check_time(where, "started_at", record["started_at"])
+    ended = _check_time(where, "ended_at", record["ended_at"])
+    if ended < started:
+        raise PoolError(f"{where}: 'ended_at' {record['ended_at']} is before 'started_at' {record['started_at']}")
+    if record["status"] not in SESSION_STATUSES:
+        raise PoolError(f"{where}: 'status' must be one of {', '.join(SESSION_STATUSES)}, got {record['status']!r}")
+    if not record["source"]:
+        raise PoolError(f"{where}: 'source' must not be empty")
+    if record["status"] == "measured" and record["f_star_n"] is None:
+        raise PoolError(f"{where}: a 'measured' session needs 'f_star_n'")
+    if record["f_star_n"] is not None and record["f_star_n"] < 0:
+        raise PoolError(f"{where}: 'f_star_n' must be >= 0, got {record['f_star_n']!r}")
+    seen: set[int] = set()
+    for position, trial in enumerate(record["trials"]):
+        trial_where = f"{where}: trials[{position}]"
+        if not isinstance(trial, Mapping):
+            raise PoolError(f"{trial_where}: must be a dict, got {type(trial).__name__}")
+        for key, types in _TRIAL_KEYS.items():
+            if key not in trial:
+                raise PoolError(f"{trial_where}: missing key {key!r}")
+            _check_type(trial_where, key, trial[key], types)
+        if trial["index"] in seen:
+            raise PoolError(f"{trial_where}: duplicate trial index {trial['index']}")
+        seen.add(trial["index"])
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
+def _fsync_path(path: Path, directory: bool = False) -> None:
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """One trial of a session, with absolute paths. force_n is the trial's grasp force in newtons."""
+
+    index: int
+    status: str
+    force_n: float | None
+    slip_events: int
+    tightenings: int
+    protocol_time_s: float
+    image_path: Path | None
+    log_path: Path
+    reason: str | None
+
+
+@dataclass(frozen=True)
+class SessionRecord:
+    """One committed session, parsed from its session.json. Paths are absolute.
+
+    ``record`` is the whole session.json as a dict (relative paths, as stored).
+    """
+
+    session_id: str
+    object_id: str
+    dir: Path
+    record: dict[str, Any]
+
+    @property
+    def status(self) -> str:
+        """"measured", "needs_teleop" or "aborted"."""
+        return str(self.record["status"])
+
+    @property
+    def f_star_n(self) -> float | None:
+        """The minimum grasp force F* in newtons, or None."""
+        value = self.record["f_star_n"]
+        return None if value is None else float(value)
+
+    @property
+    def object(self) -> dict[str, Any]:
+        """The catalog snapshot of the object as it was when measured."""
+        return dict(self.record["object"])
+
+    @property
+    def source(self) -> str:
+        """How F* was found: "auto" (the automatic protocol), "teleop", ..."""
+        return str(self.record["source"])
+
+    @property
+    def started_at(self) -> str:
+        """ISO 8601 UTC start time."""
+        return str(self.record["started_at"])
+
+    @property
+    def ended_at(self) -> str:
+        """ISO 8601 UTC end time."""
+        return str(self.record["ended_at"])
+
+    @property
+    def trials(self) -> list[TrialRecord]:
+        """The trials, in the order recorded, with absolute image and log paths."""
+        out = []
+        for t in self.record["trials"]:
+            out.append(TrialRecord(
+                index=int(t["index"]), status=str(t["status"]),
+                force_n=None if t["force_n"] is None else float(t["force_n"]),
+                slip_events=int(t["slip_events"]), tightenings=int(t["tightenings"]),
+                protocol_time_s=float(t["protocol_time_s"]),
+                image_path=None if t["image"] is None else self.dir / t["image"],
+                log_path=self.dir / t["log"], reason=t["reason"]))
+        return out
+
+
+class SessionBuilder:
+    """A session being written in the pool's staging area. Use as a context manager from Pool.begin_session.
+
+    Write trial files to :meth:`image_path` and :meth:`log_path`, then :meth:`commit` the record. If the
+    ``with`` block raises, the staging directory is kept for inspection (see Pool.incomplete_sessions) and
+    never listed.
+    """
+
+    def __init__(self, pool: Pool, object_id: str, session_id: str) -> None:
+        self.pool = pool
+        self.object_id = object_id
+        self.session_id = session_id
+        self.staging_dir = pool.root / STAGING_DIR / session_id
+        self.final_dir = pool.session_dir(object_id, session_id)
+        self._committed: Path | None = None
+        try:
+            self.staging_dir.mkdir(parents=True, exist_ok=False)
+        except OSError as exc:
+            raise PoolError(f"{self.staging_dir}: cannot create staging directory: {exc}") from None
+
+    def __enter__(self) -> SessionBuilder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if exc is not None:
+            logger.warning("session %s of %r failed (%s: %s); its files stay in %s", self.session_id,
+                           self.object_id, exc_type.__name__ if exc_type else "error", exc, self.staging_dir)
+        elif self._committed is None:
+            logger.warning("session %s of %r ended without commit(); its files stay in %s", self.session_id,
+                           self.object_id, self.staging_dir)
+
+    def _trial_file(self, folder: str, trial_index: int, suffix: str) -> Path:
+        if isinstance(trial_index, bool) or not isinstance(trial_index, int) or trial_index < 0:
+            raise PoolError(f"trial index must be a non-negative int, got {trial_index!r}")
+        if self._committed is not None:
+            raise PoolError(f"session {self.session_id} is already committed")
+        directory = self.staging_dir / folder
+        directory.mkdir(exist_ok=True)
+        return directory / f"trial-{trial_index}{suffix}"
+
+    def image_path(self, trial_index: int) -> Path:
+        """Where to write trial trial_index's pre-grasp PNG (inside staging; the folder exists)."""
+        return self._trial_file("images", trial_index, ".png")
+
+    def log_path(self, trial_index: int) -> Path:
+        """Where to write trial trial_index's MCAP log (inside staging; the folder exists)."""
+        return self._trial_file("logs", trial_index, ".mcap")
+
+    def _relative(self, where: str, key: str, value: str) -> str:
+        path = Path(value)
+        if path.is_absolute():
+            try:
+                path = path.relative_to(self.staging_dir)
+            except ValueError:
+                raise PoolError(f"{where}: {key!r} path {value} is not inside the session's staging "
+                                f"directory {self.staging_dir}") from None
+        if ".." in path.parts:
+            raise PoolError(f"{where}: {key!r} path {value} leaves the session directory")
+        if not (self.staging_dir / path).is_file():
+            raise PoolError(f"{where}: {key!r} file {self.staging_dir / path} does not exist")
+        return path.as_posix()
+
+    def commit(self, record: Mapping[str, Any]) -> Path:
+        """Validate the record, write session.json and move the session into place; return its final dir.
+
+        Trials' ``image`` and ``log`` may be the paths from image_path/log_path or relative to the session dir;
+        they are stored relative. Raises PoolError for a bad record (the staging dir then stays, uncommitted,
+        so the caller can fix the record and commit again) or if the session dir already exists.
+        """
+        if self._committed is not None:
+            raise PoolError(f"session {self.session_id} is already committed at {self._committed}")
+        where = f"session {self.session_id} of {self.object_id!r}"
+        if not isinstance(record, Mapping):
+            raise PoolError(f"{where}: record must be a dict, got {type(record).__name__}")
+        for key in _RESERVED_KEYS:
+            if key in record:
+                raise PoolError(f"{where}: {key!r} is set by the pool, not by the caller")
+        out: dict[str, Any] = {"format_version": FORMAT_VERSION, "session_id": self.session_id, **record}
+        trials = record.get("trials")
+        if isinstance(trials, list):
+            out["trials"] = [dict(t) if isinstance(t, Mapping) else t for t in trials]
+            for t in out["trials"]:  # accept Path objects for the paths
+                if isinstance(t, dict):
+                    for key in ("image", "log"):
+                        if isinstance(t.get(key), Path):
+                            t[key] = str(t[key])
+        validate_record(out, where)
+        if out["object"]["id"] != self.object_id:
+            raise PoolError(f"{where}: record's object id {out['object']['id']!r} is not the session's")
+        for position, trial in enumerate(out["trials"]):
+            trial_where = f"{where}: trials[{position}]"
+            trial["log"] = self._relative(trial_where, "log", trial["log"])
+            if trial["image"] is not None:
+                trial["image"] = self._relative(trial_where, "image", trial["image"])
+        try:
+            text = json.dumps(out, indent=2, allow_nan=False, default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise PoolError(f"{where}: record cannot be stored as JSON: {exc}") from None
+
+        if self.final_dir.exists():
+            raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
+        try:
+            for dirpath, _dirnames, filenames in os.walk(self.staging_dir):
+                for name in filenames:
+                    _fsync_path(Path(dirpath) / name)
+            tmp = self.staging_dir / (SESSION_FILE + ".tmp")
+            with open(tmp, "w", encoding="utf-8") as handle:
+                handle.write(text + "\n")
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(tmp, self.staging_dir / SESSION_FILE)
+            for dirpath, _dirnames, _filenames in os.walk(self.staging_dir):
+                _fsync_path(Path(dirpath), directory=True)
+            parent = self.final_dir.parent
+            parent.mkdir(parents=True, exist_ok=True)
+            if self.final_dir.exists():
+                raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
+            os.rename(self.staging_dir, self.final_dir)
+            _fsync_path(parent, directory=True)
+            _fsync_path(self.staging_dir.parent, directory=True)
+        except OSError as exc:
+            raise PoolError(f"{where}: cannot commit the session: {exc}") from None
+        self._committed = self.final_dir
+        logger.info("committed session %s of %r to %s", self.session_id, self.object_id, self.final_dir)
+        return self.final_dir
+
+
+class Pool:
+    """An experience pool rooted at a directory (default ./pool). Nothing is created until a session is begun;
+    a root that does not exist yet reads as an empty pool."""
+
+    def __init__(self, root: Path = Path("pool")) -> None:
+        self.root = Path(root).absolute()
+
+    def __repr__(self) -> str:
+        return f"Pool({str(self.root)!r})"
+
+    def session_dir(self, object_id: str, session_id: str) -> Path:
+        """The final directory of a session (whether or not it exists)."""
+        return self.root / OBJECTS_DIR / object_id / SESSIONS_DIR / session_id
+
+    def _check_root(self) -> None:
+        if self.root.exists() and not self.root.is_dir():
+            raise PoolError(f"{self.root}: the pool root is not a directory")
+
+    def begin_session(self, object_id: str) -> SessionBuilder:
+        """Start writing a new session of object_id in staging; returns a SessionBuilder (a context manager)."""
+        if not isinstance(object_id, str) or not _OBJECT_ID_RE.match(object_id):
+            raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
+                            f"got {object_id!r}")
+        self._check_root()
+        return SessionBuilder(self, object_id, new_session_id())
+
+    def object_ids(self) -> list[str]:
+        """Ids of the objects that have at least one committed session, sorted."""
+        self._check_root()
+        objects = self.root / OBJECTS_DIR
+        if not objects.is_dir():
+            return []
+        return sorted(p.name for p in objects.iterdir()
+                      if _OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name))
+
+    def _session_dirs(self, object_id: str) -> list[Path]:
+        sessions = self.root / OBJECTS_DIR / object_id / SESSIONS_DIR
+        if not sessions.is_dir():
+            return []
+        return sorted(p for p in sessions.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+    def _load(self, object_id: str, directory: Path) -> SessionRecord:
+        path = directory / SESSION_FILE
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise PoolError(f"{path}: missing; the session directory is not a committed session") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise PoolError(f"{path}: cannot read: {exc}") from None
+        try:
+            record = json.loads(text)
+        except ValueError as exc:
+            raise PoolError(f"{path}: corrupt session file (bad JSON: {exc})") from None
+        if not isinstance(record, dict):
+            raise PoolError(f"{path}: corrupt session file (not a JSON object)")
+        version = record.get("format_version")
+        if not isinstance(version, int) or version < 1:
+            raise PoolError(f"{path}: missing or bad 'format_version'")
+        if version > FORMAT_VERSION:
+            raise PoolError(f"{path}: format_version {version} is newer than this forcepool reads "
+                            f"({FORMAT_VERSION}); upgrade forcepool")
+        validate_record(record, str(path))
+        if record.get("session_id") != directory.name:
+            raise PoolError(f"{path}: session_id {record.get('session_id')!r} does not match its directory")
+        if record["object"]["id"] != object_id:
+            raise PoolError(f"{path}: object id {record['object']['id']!r} does not match its directory")
+        return SessionRecord(session_id=directory.name, object_id=object_id, dir=directory, record=record)
+
+    def sessions(self, object_id: str | None = None) -> list[SessionRecord]:
+        """Committed sessions (of one object, or all), parsed, oldest first. Staging leftovers are ignored.
+
+        Raises PoolError naming the file for a corrupt session.json.
+        """
+        ids = self.object_ids() if object_id is None else [object_id]
+        records = [self._load(oid, d) for oid in ids for d in self._session_dirs(oid)]
+        records.sort(key=lambda r: (r.session_id, r.object_id))
+        return records
+
+    def latest_successful(self, object_id: str) -> SessionRecord | None:
+        """The newest session of object_id with status "measured", or None."""
+        measured = [s for s in self.sessions(object_id) if s.status == "measured"]
+        return measured[-1] if measured else None
+
+    def incomplete_sessions(self) -> list[Path]:
+        """Staging directories of sessions that were never committed (a crash, an exception, no commit()).
+
+        They are never listed as sessions; this reports them for inspection or removal.
+        """
+        self._check_root()
+        staging = self.root / STAGING_DIR
+        if not staging.is_dir():
+            return []
+        return sorted(p for p in staging.iterdir() if p.is_dir())
+
+
+def load_pool_table(root: Path) -> pd.DataFrame:
+    """One row per object's latest successful ("measured") session, sorted by id.
+
+    Columns (see POOL_TABLE_COLUMNS): id, name, category, mass_g, description (from the session's catalog
+    snapshot), image_path (absolute path of the first trial's image, str or None), f_star_n (N),
+    trial_forces_n (the trials' forces in N), source, session_id, started_at, ended_at, n_sessions (all
+    sessions of the object, whatever their status). An empty pool gives an empty DataFrame with these columns;
+    a root that does not exist is a PoolError (most likely a wrong path).
+    """
+    pool = Pool(Path(root))
+    if not pool.root.exists():
+        raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
+    rows = []
+    for object_id in pool.object_ids():
+        sessions = pool.sessions(object_id)
+        measured = [s for s in sessions if s.status == "measured"]
+        if not measured:
+            continue
+        latest = measured[-1]
+        obj = latest.object
+        trials = latest.trials
+        image = trials[0].image_path if trials else None
+        rows.append({
+            "id": object_id, "name": obj.get("name"), "category": obj.get("category"),
+            "mass_g": obj.get("mass_g"), "description": obj.get("description", ""),
+            "image_path": None if image is None else str(image), "f_star_n": latest.f_star_n,
+            "trial_forces_n": [t.force_n for t in trials if t.force_n is not None],
+            "source": latest.source, "session_id": latest.session_id, "started_at": latest.started_at,
+            "ended_at": latest.ended_at, "n_sessions": len(sessions),
+        })
+    return pd.DataFrame(rows, columns=POOL_TABLE_COLUMNS)

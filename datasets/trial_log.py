@@ -1,0 +1,447 @@
+"""MCAP trial logs: one file per trial with every sensor reading, command and protocol event.
+
+Topics (JSON schemas, message encoding "json", unless noted):
+
+- ``/tactile``: ``{t_s, finger_forces_n: [left, right], grasp_force_n, slip}`` at the loop rate.
+- ``/gripper/state``: ``{t_s, gap_mm, commanded_gap_mm}``; ``/gripper/command``: ``{t_s, gap_mm}``.
+- ``/arm/state``: ``{t_s, height_mm}``; ``/arm/command``: ``{t_s, target_height_mm, speed_mm_s, stop}``
+  (a stop has ``stop: true`` and nulls for target and speed).
+- ``/camera/pregrasp``: ``foxglove.CompressedImage`` (protobuf), PNG.
+- ``/protocol/events``: ``{t_s, kind, text, state_from, state_to, fields}``; ``/log``: ``foxglove.Log``
+  (protobuf), the same events as text.
+
+Metadata records: ``protocol``, ``object``, ``rig``, ``trial`` as given by the caller, plus ``forcepool_log``
+(format version and epoch). Values are strings, JSON-encoded where the value is not a string.
+
+Times: the writer's methods take seconds (floats) relative to the session epoch ``epoch_ns`` given at open
+(nanoseconds; wall clock on hardware, 0 or any origin on the simulation). ``log_time`` is the host receipt
+time, ``publish_time`` the device's timestamp where the device has one (``tactile``), else the same time.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Callable
+
+import cv2
+import numpy as np
+import pandas as pd
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from mcap.decoder import DecoderFactory as McapDecoderFactory
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Schema
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from forcepool.protocols.errors import ConfigurationError, PoolError
+
+__all__ = ["LOG_FORMAT_VERSION", "TOPICS", "JsonDecoderFactory", "TrialLog", "TrialLogWriter", "read_trial_log"]
+
+logger = logging.getLogger(__name__)
+
+LOG_FORMAT_VERSION = 1
+#: The metadata record names the collector is expected to give.
+STANDARD_METADATA = ("protocol", "object", "rig", "trial")
+_OWN_METADATA = "forcepool_log"
+
+_NUM = {"type": "number"}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+_JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
+    "/tactile": ("forcepool.Tactile", {
+        "type": "object",
+        "properties": {"t_s": _NUM, "finger_forces_n": {"type": "array", "items": _NUM, "minItems": 2,
+                                                        "maxItems": 2},
+                       "grasp_force_n": _NUM, "slip": {"type": "boolean"}},
+        "required": ["t_s", "finger_forces_n", "grasp_force_n", "slip"]}),
+    "/gripper/state": ("forcepool.GripperState", {
+        "type": "object",
+        "properties": {"t_s": _NUM, "gap_mm": _NUM, "commanded_gap_mm": _NUM_OR_NULL},
+        "required": ["t_s", "gap_mm", "commanded_gap_mm"]}),
+    "/gripper/command": ("forcepool.GripperCommand", {
+        "type": "object", "properties": {"t_s": _NUM, "gap_mm": _NUM}, "required": ["t_s", "gap_mm"]}),
+    "/arm/state": ("forcepool.ArmState", {
+        "type": "object", "properties": {"t_s": _NUM, "height_mm": _NUM}, "required": ["t_s", "height_mm"]}),
+    "/arm/command": ("forcepool.ArmCommand", {
+        "type": "object",
+        "properties": {"t_s": _NUM, "target_height_mm": _NUM_OR_NULL, "speed_mm_s": _NUM_OR_NULL,
+                       "stop": {"type": "boolean"}},
+        "required": ["t_s", "target_height_mm", "speed_mm_s", "stop"]}),
+    "/protocol/events": ("forcepool.ProtocolEvent", {
+        "type": "object",
+        "properties": {"t_s": _NUM, "kind": {"type": "string"}, "text": {"type": "string"},
+                       "state_from": {"type": ["string", "null"]}, "state_to": {"type": ["string", "null"]},
+                       "fields": {"type": "object"}},
+        "required": ["t_s", "kind", "text", "state_from", "state_to", "fields"]}),
+}
+_PROTOBUF_TOPICS: dict[str, type] = {"/camera/pregrasp": CompressedImage, "/log": Log}
+#: Every topic of a trial log, with its schema name.
+TOPICS: dict[str, str] = {**{t: s for t, (s, _) in _JSON_SCHEMAS.items()},
+                          **{t: c.DESCRIPTOR.full_name for t, c in _PROTOBUF_TOPICS.items()}}
+
+_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
+_TACTILE_FORMAT = '{"t_s":%r,"finger_forces_n":[%r,%r],"grasp_force_n":%r,"slip":%s}'
+_EVENT_LEVELS = {"fault": Log.ERROR, "error": Log.ERROR, "abort": Log.WARNING, "warning": Log.WARNING}
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
+_ENCODE_ANY = json.JSONEncoder(separators=(",", ":"), default=_json_default).encode
+
+
+def _metadata_strings(name: str, values: Mapping[str, Any]) -> tuple[dict[str, str], list[str]]:
+    """The record's values as strings, and the keys whose values were JSON-encoded (not strings)."""
+    if not isinstance(values, Mapping):
+        raise ConfigurationError(f"trial log metadata {name!r} must be a dict, got {type(values).__name__}")
+    out: dict[str, str] = {}
+    json_keys: list[str] = []
+    for key, value in values.items():
+        if isinstance(value, str):
+            out[str(key)] = value
+            continue
+        try:
+            out[str(key)] = _ENCODE_ANY(value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(f"trial log metadata {name}.{key}: cannot encode as JSON: {exc}") from None
+        json_keys.append(str(key))
+    return out, json_keys
+
+
+class TrialLogWriter:
+    """Writes one trial's MCAP log (zstd chunks). A context manager; close() finishes the file.
+
+    Args:
+        path: the .mcap file to create (its parent must exist).
+        epoch_ns: the session epoch in nanoseconds; every t_s given to the methods is seconds after it.
+        metadata: metadata records by name (``protocol``, ``object``, ``rig``, ``trial``), each a dict whose
+            values are stored as strings (JSON-encoded where not a string).
+    """
+
+    def __init__(self, path: Path, epoch_ns: int, metadata: Mapping[str, Mapping[str, Any]]) -> None:
+        if isinstance(epoch_ns, bool) or not isinstance(epoch_ns, int) or epoch_ns < 0:
+            raise ConfigurationError(f"epoch_ns must be a non-negative int of nanoseconds, got {epoch_ns!r}")
+        if not isinstance(metadata, Mapping):
+            raise ConfigurationError(f"trial log metadata must be a dict of dicts, got {type(metadata).__name__}")
+        if _OWN_METADATA in metadata:
+            raise ConfigurationError(f"trial log metadata name {_OWN_METADATA!r} is reserved")
+        encoded: dict[str, dict[str, str]] = {}
+        json_keys: dict[str, list[str]] = {}
+        for name, values in metadata.items():
+            encoded[str(name)], json_keys[str(name)] = _metadata_strings(str(name), values)
+        missing = [name for name in STANDARD_METADATA if name not in encoded]
+        if missing:
+            logger.warning("trial log %s: metadata lacks %s", path, ", ".join(missing))
+        self.path = Path(path)
+        self.epoch_ns = epoch_ns
+        self._closed = False
+        try:
+            self._stream: IO[bytes] = open(self.path, "wb")
+        except OSError as exc:
+            raise PoolError(f"{self.path}: cannot create trial log: {exc}") from None
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="forcepool")
+        self._channels: dict[str, int] = {}
+        for topic, (schema_name, schema) in _JSON_SCHEMAS.items():
+            schema_id = self._writer.register_schema(name=schema_name, encoding="jsonschema",
+                                                     data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                                  schema_id=schema_id)
+        for topic, message_class in _PROTOBUF_TOPICS.items():
+            fds = build_file_descriptor_set(message_class)
+            schema_id = self._writer.register_schema(name=message_class.DESCRIPTOR.full_name, encoding="protobuf",
+                                                     data=fds.SerializeToString())
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="protobuf",
+                                                                  schema_id=schema_id)
+        self._writer.add_metadata(_OWN_METADATA, {"format_version": str(LOG_FORMAT_VERSION),
+                                                  "epoch_ns": str(epoch_ns),
+                                                  "json_keys": _ENCODE(json_keys)})
+        for name, values in encoded.items():
+            self._writer.add_metadata(name, values)
+        # Bound methods and ids cached: the tactile path runs ~500 times per simulated second.
+        self._add = self._writer.add_message
+        self._tactile_id = self._channels["/tactile"]
+
+    # -- time ---------------------------------------------------------------------------------------------
+    def _ns(self, t_s: float) -> int:
+        ns = self.epoch_ns + round(t_s * 1e9)
+        if ns < 0:
+            raise ConfigurationError(f"time {t_s} s is before the log's epoch origin")
+        return ns
+
+    def _json(self, topic: str, t_s: float, payload: dict[str, Any]) -> None:
+        if self._closed:
+            raise PoolError(f"{self.path}: trial log is closed")
+        ns = self._ns(t_s)
+        self._add(self._channels[topic], ns, _ENCODE(payload).encode(), ns)
+
+    # -- topics -------------------------------------------------------------------------------------------
+    def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float] | list[float],
+                slip: bool) -> None:
+        """Log one tactile reading: host receipt time and device time in seconds after the epoch, the two
+        fingers' normal forces [left, right] in newtons (grasp force is their sum) and the slip flag."""
+        if self._closed:
+            raise PoolError(f"{self.path}: trial log is closed")
+        t = float(device_t_s)
+        left = float(finger_forces_n[0])
+        right = float(finger_forces_n[1])
+        total = left + right
+        if total - total == 0.0 and t - t == 0.0:  # all finite: the fast, strict-JSON path
+            data = (_TACTILE_FORMAT % (t, left, right, total, "true" if slip else "false")).encode()
+        else:
+            data = _ENCODE({"t_s": t, "finger_forces_n": [left, right], "grasp_force_n": total,
+                            "slip": bool(slip)}).encode()
+        epoch = self.epoch_ns
+        self._add(self._tactile_id, epoch + round(log_t_s * 1e9), data, epoch + round(t * 1e9))
+
+    def gripper_state(self, t_s: float, gap_mm: float, commanded_gap_mm: float | None) -> None:
+        """Log the gripper's measured inter-finger gap and the gap it was commanded to, in millimetres."""
+        self._json("/gripper/state", t_s, {"t_s": t_s, "gap_mm": float(gap_mm),
+                                           "commanded_gap_mm": None if commanded_gap_mm is None
+                                           else float(commanded_gap_mm)})
+
+    def gripper_command(self, t_s: float, gap_mm: float) -> None:
+        """Log a gripper command as it is sent: the target inter-finger gap in millimetres."""
+        self._json("/gripper/command", t_s, {"t_s": t_s, "gap_mm": float(gap_mm)})
+
+    def arm_state(self, t_s: float, height_mm: float) -> None:
+        """Log the arm's measured lift height in millimetres."""
+        self._json("/arm/state", t_s, {"t_s": t_s, "height_mm": float(height_mm)})
+
+    def arm_command(self, t_s: float, target_height_mm: float, speed_mm_s: float) -> None:
+        """Log an arm move command as it is sent: target height (mm) and speed (mm/s)."""
+        self._json("/arm/command", t_s, {"t_s": t_s, "target_height_mm": float(target_height_mm),
+                                         "speed_mm_s": float(speed_mm_s), "stop": False})
+
+    def arm_stop(self, t_s: float) -> None:
+        """Log an arm stop command as it is sent."""
+        self._json("/arm/command", t_s, {"t_s": t_s, "target_height_mm": None, "speed_mm_s": None,
+                                         "stop": True})
+
+    def pregrasp_image(self, t_s: float, rgb: np.ndarray, frame_id: str = "wrist_camera") -> None:
+        """Log the pre-grasp image, an (H, W, 3) uint8 RGB array, as a PNG foxglove.CompressedImage."""
+        if self._closed:
+            raise PoolError(f"{self.path}: trial log is closed")
+        image = np.asarray(rgb)
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+            raise ConfigurationError(f"pre-grasp image must be an (H, W, 3) uint8 RGB array, "
+                                     f"got {image.dtype} {image.shape}")
+        ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        if not ok:
+            raise PoolError(f"{self.path}: PNG encoding of the pre-grasp image failed")
+        ns = self._ns(t_s)
+        message = CompressedImage(frame_id=frame_id, data=png.tobytes(), format="png")
+        message.timestamp.FromNanoseconds(ns)
+        self._add(self._channels["/camera/pregrasp"], ns, message.SerializeToString(), ns)
+
+    def event(self, t_s: float, kind: str, text: str, **fields: Any) -> None:
+        """Log a protocol event on /protocol/events (JSON) and its text on /log (foxglove.Log).
+
+        kind is "transition", "slip", "tighten", "outcome", "fault", ...; state_from and state_to, if given
+        in fields, are stored as their own keys, the rest under "fields".
+        """
+        if self._closed:
+            raise PoolError(f"{self.path}: trial log is closed")
+        state_from = fields.pop("state_from", None)
+        state_to = fields.pop("state_to", None)
+        ns = self._ns(t_s)
+        try:
+            data = _ENCODE_ANY({"t_s": t_s, "kind": str(kind), "text": str(text),
+                                "state_from": None if state_from is None else str(state_from),
+                                "state_to": None if state_to is None else str(state_to), "fields": fields})
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(f"event {kind!r}: fields cannot be encoded as JSON: {exc}") from None
+        self._add(self._channels["/protocol/events"], ns, data.encode(), ns)
+        log = Log(level=_EVENT_LEVELS.get(str(kind), Log.INFO), message=f"[{kind}] {text}",
+                  name="forcepool.protocol")
+        log.timestamp.FromNanoseconds(ns)
+        self._add(self._channels["/log"], ns, log.SerializeToString(), ns)
+
+    # -- lifetime -----------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Finish the file (summary, index, footer) and close it. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
+
+    def __enter__(self) -> TrialLogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # Finish the file even when the trial failed: the log up to the failure is what explains it.
+        self.close()
+
+
+class JsonDecoderFactory(McapDecoderFactory):
+    """Decodes messages with message encoding "json" into Python objects (for mcap's iter_decoded_messages)."""
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Callable[[bytes], Any] | None:
+        if message_encoding != "json":
+            return None
+        return json.loads
+
+
+@dataclass
+class TrialLog:
+    """A trial log read back. Times are seconds after the log's epoch.
+
+    Attributes:
+        path: the file read.
+        epoch_ns: the session epoch in nanoseconds.
+        metadata: metadata records by name; values the writer JSON-encoded come back decoded, strings stay
+            strings (for a file forcepool did not write, every value that reads as JSON is decoded).
+        tactile: DataFrame with log_t_s, t_s (device time), left_force_n, right_force_n, grasp_force_n, slip.
+        gripper_state: DataFrame t_s, gap_mm, commanded_gap_mm. gripper_commands: DataFrame t_s, gap_mm.
+        arm_state: DataFrame t_s, height_mm. arm_commands: DataFrame t_s, target_height_mm, speed_mm_s, stop.
+        events: the /protocol/events messages as dicts. log_lines: the /log messages as dicts t_s, level, text.
+        pregrasp_image: the decoded (H, W, 3) uint8 RGB pre-grasp image, or None. pregrasp_t_s: its time.
+        complete: False when the file had no summary (a writer killed before close()); what was read is kept.
+    """
+
+    path: Path
+    epoch_ns: int
+    metadata: dict[str, dict[str, Any]]
+    tactile: pd.DataFrame
+    gripper_state: pd.DataFrame
+    gripper_commands: pd.DataFrame
+    arm_state: pd.DataFrame
+    arm_commands: pd.DataFrame
+    events: list[dict[str, Any]] = field(default_factory=list)
+    log_lines: list[dict[str, Any]] = field(default_factory=list)
+    pregrasp_image: np.ndarray | None = None
+    pregrasp_t_s: float | None = None
+    complete: bool = True
+
+
+def _decode_metadata_value(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except ValueError:
+        return value
+
+
+_COLUMNS = {
+    "/tactile": ["log_t_s", "t_s", "left_force_n", "right_force_n", "grasp_force_n", "slip"],
+    "/gripper/state": ["t_s", "gap_mm", "commanded_gap_mm"],
+    "/gripper/command": ["t_s", "gap_mm"],
+    "/arm/state": ["t_s", "height_mm"],
+    "/arm/command": ["t_s", "target_height_mm", "speed_mm_s", "stop"],
+}
+
+
+def read_trial_log(path: Path) -> TrialLog:
+    """Read a trial log written by :class:`TrialLogWriter`. Raises PoolError naming the file if it is not a
+    readable MCAP; a file cut short (writer killed) is read as far as it goes, with ``complete=False``."""
+    path = Path(path)
+    rows: dict[str, list[Any]] = {topic: [] for topic in _COLUMNS}
+    events: list[dict[str, Any]] = []
+    log_lines: list[dict[str, Any]] = []
+    image: np.ndarray | None = None
+    image_t_ns: int | None = None
+    metadata: dict[str, dict[str, Any]] = {}
+    complete = True
+    try:
+        with open(path, "rb") as stream:
+            factories = [JsonDecoderFactory(), ProtobufDecoderFactory()]
+            reader = make_reader(stream, decoder_factories=factories)
+            try:
+                summary = reader.get_summary()
+            except (McapError, EOFError, ValueError) as exc:
+                logger.warning("trial log %s has no readable summary (%s); reading it linearly", path, exc)
+                summary = None
+            complete = summary is not None
+            if complete:
+                for record in reader.iter_metadata():
+                    metadata[record.name] = dict(record.metadata)
+            else:
+                stream.seek(0)
+                reader = NonSeekingReader(stream, decoder_factories=factories)
+            messages = reader.iter_decoded_messages(log_time_order=True)
+            try:
+                for _schema, channel, message, decoded in messages:
+                    topic = channel.topic
+                    if topic == "/tactile":
+                        left, right = decoded["finger_forces_n"]
+                        rows[topic].append((message.log_time, decoded["t_s"], left, right,
+                                            decoded["grasp_force_n"], decoded["slip"]))
+                    elif topic in _COLUMNS:
+                        rows[topic].append(tuple(decoded[c] for c in _COLUMNS[topic]))
+                    elif topic == "/protocol/events":
+                        events.append(decoded)
+                    elif topic == "/log":
+                        log_lines.append({"t_ns": message.log_time, "level": Log.Level.Name(decoded.level),
+                                          "text": decoded.message})
+                    elif topic == "/camera/pregrasp":
+                        buffer = np.frombuffer(decoded.data, dtype=np.uint8)
+                        bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
+                        if bgr is None:
+                            raise PoolError(f"{path}: the pre-grasp image ({decoded.format}) does not decode")
+                        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                        image_t_ns = message.log_time
+            except (McapError, EOFError, ValueError) as exc:
+                if complete:
+                    raise
+                logger.warning("trial log %s ends early: %s", path, exc)
+            if not complete:
+                # Metadata records sit before the first chunk; a linear pass finds them in a cut file.
+                stream.seek(0)
+                try:
+                    for record in NonSeekingReader(stream).iter_metadata():
+                        metadata[record.name] = dict(record.metadata)
+                except (McapError, EOFError, ValueError) as exc:
+                    logger.warning("trial log %s: metadata read stopped early: %s", path, exc)
+    except OSError as exc:
+        raise PoolError(f"{path}: cannot read trial log: {exc}") from None
+    except (McapError, EOFError, ValueError, KeyError, TypeError) as exc:
+        raise PoolError(f"{path}: not a readable trial log: {type(exc).__name__}: {exc}") from None
+
+    own = metadata.pop(_OWN_METADATA, {})
+    try:
+        epoch_ns = int(own.get("epoch_ns", 0))
+        json_keys: dict[str, list[str]] | None = json.loads(own["json_keys"]) if "json_keys" in own else None
+    except ValueError as exc:
+        raise PoolError(f"{path}: bad {_OWN_METADATA} metadata record: {exc}") from None
+    decoded_metadata: dict[str, dict[str, Any]] = {}
+    for name, values in metadata.items():
+        if json_keys is None:  # not written by forcepool: decode whatever reads as JSON
+            decoded_metadata[name] = {k: _decode_metadata_value(v) for k, v in values.items()}
+        else:
+            keys = set(json_keys.get(name, ()))
+            decoded_metadata[name] = {k: json.loads(v) if k in keys else v for k, v in values.items()}
+
+    def seconds(ns: int) -> float:
+        return (ns - epoch_ns) / 1e9
+
+    frames: dict[str, pd.DataFrame] = {}
+    for topic, columns in _COLUMNS.items():
+        frame = pd.DataFrame(rows[topic], columns=columns)
+        if topic == "/tactile":
+            frame["log_t_s"] = (frame["log_t_s"].astype("int64") - epoch_ns) / 1e9
+            frame["slip"] = frame["slip"].astype(bool)
+        frames[topic] = frame
+    for line in log_lines:
+        line["t_s"] = seconds(line.pop("t_ns"))
+    return TrialLog(path=path, epoch_ns=epoch_ns, metadata=decoded_metadata, tactile=frames["/tactile"],
+                    gripper_state=frames["/gripper/state"], gripper_commands=frames["/gripper/command"],
+                    arm_state=frames["/arm/state"], arm_commands=frames["/arm/command"], events=events,
+                    log_lines=log_lines, pregrasp_image=image,
+                    pregrasp_t_s=None if image_t_ns is None else seconds(image_t_ns), complete=complete)
