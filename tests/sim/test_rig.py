@@ -1,0 +1,95 @@
+"""The sim rig's contract: registry, settings, trial placement, shutdown."""
+
+from __future__ import annotations
+
+import pytest
+
+from forcepool.drivers.interfaces import PhysicalObject
+from forcepool.drivers.registry import open_rig
+from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.sim.rig import SimRig, open_sim_rig
+from forcepool.sim.settings import SimSettings
+
+pytestmark = pytest.mark.physics
+
+BOX = PhysicalObject("box", "box", (50.0, 40.0, 80.0), 200.0, 0.8)
+
+
+def test_registry_opens_the_sim_rig() -> None:
+    with open_rig("sim", seed=3, force_limit_n=12.0) as rig:
+        assert isinstance(rig, SimRig)
+        assert rig.name == "sim"
+        assert rig.force_limit_n == 12.0
+        assert rig.clock.period_s == pytest.approx(1.0 / 500.0)
+        description = rig.describe()
+        assert set(description["devices"]) == {"gripper", "tactile", "camera", "arm"}
+        assert description["seed"] == 3
+
+
+def test_unknown_setting_is_a_configuration_error() -> None:
+    with pytest.raises(ConfigurationError, match="pad_stifness"):
+        open_sim_rig(pad_stifness=100.0)
+
+
+def test_invalid_setting_value_is_a_configuration_error() -> None:
+    with pytest.raises(ConfigurationError, match="time_step_s"):
+        SimSettings(time_step_s=0.0)
+
+
+def test_settings_override_reaches_the_rig(make_rig) -> None:
+    rig = make_rig(gripper_speed_mm_s=80.0, open_gap_mm=100.0)
+    assert rig.settings.gripper_speed_mm_s == 80.0
+    assert rig.gripper.open_gap_mm == 100.0
+
+
+def test_prepare_trial_places_the_object_between_the_open_pads(make_rig) -> None:
+    rig = make_rig()
+    rig.prepare_trial(BOX)
+    rig.clock.tick()
+    assert rig.gripper.read_gap_mm() == pytest.approx(rig.gripper.open_gap_mm, abs=0.05)
+    assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.01)
+    x, y, z = rig.world.object_position_mm()
+    assert (x, y) == (pytest.approx(0.0, abs=0.01), pytest.approx(0.0, abs=0.01))
+    assert z == pytest.approx(40.0, abs=0.1)
+    assert rig.world.grasp_height_mm == pytest.approx(40.0)
+    assert rig.tactile.read().finger_forces_n == (pytest.approx(0.0, abs=0.05), pytest.approx(0.0, abs=0.05))
+
+
+def test_bad_objects_are_refused(make_rig) -> None:
+    rig = make_rig()
+    with pytest.raises(ConfigurationError, match="shape"):
+        rig.prepare_trial(PhysicalObject("x", "torus", (10.0,), 10.0, 0.5))
+    with pytest.raises(ConfigurationError, match="wide"):
+        rig.prepare_trial(PhysicalObject("x", "box", (120.0, 40.0, 40.0), 10.0, 0.5))
+
+
+def test_clock_runs_on_simulated_time(make_rig) -> None:
+    rig = make_rig()
+    for _ in range(250):
+        rig.clock.tick()
+    assert rig.clock.now_s() == pytest.approx(0.5)
+    assert rig.tactile.read().t_s == pytest.approx(0.5)
+
+
+def test_arm_moves_at_the_commanded_speed_and_stops(make_rig) -> None:
+    rig = make_rig()
+    rig.prepare_trial(BOX)
+    rig.arm.move_to_height(10.0, 5.0)
+    for _ in range(500):  # 1 s
+        rig.clock.tick()
+    assert rig.arm.read_height_mm() == pytest.approx(5.0 - 0.125, abs=0.1)  # minus the 50 ms ramp-up
+    rig.arm.stop()
+    for _ in range(100):
+        rig.clock.tick()
+    held = rig.arm.read_height_mm()
+    for _ in range(100):
+        rig.clock.tick()
+    assert rig.arm.read_height_mm() == pytest.approx(held, abs=0.01)
+
+
+def test_shutdown_is_safe_twice_and_devices_refuse_afterwards() -> None:
+    rig = open_sim_rig()
+    rig.shutdown()
+    rig.shutdown()
+    with pytest.raises(DeviceError):
+        rig.clock.tick()
