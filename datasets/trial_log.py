@@ -375,7 +375,8 @@ def read_trial_log(path: Path) -> TrialLog:
             else:
                 stream.seek(0)
                 reader = NonSeekingReader(stream, decoder_factories=factories)
-            messages = reader.iter_decoded_messages(log_time_order=True)
+            # A cut file is read in file order: sorting would need the whole stream, and it ends in an error.
+            messages = reader.iter_decoded_messages(log_time_order=complete)
             try:
                 for _schema, channel, message, decoded in messages:
                     topic = channel.topic
@@ -400,7 +401,7 @@ def read_trial_log(path: Path) -> TrialLog:
             except (McapError, EOFError, ValueError) as exc:
                 if complete:
                     raise
-                logger.warning("trial log %s ends early: %s", path, exc)
+                logger.warning("trial log %s ends early: %s: %s", path, type(exc).__name__, exc)
             if not complete:
                 # Metadata records sit before the first chunk; a linear pass finds them in a cut file.
                 stream.seek(0)
@@ -408,7 +409,7 @@ def read_trial_log(path: Path) -> TrialLog:
                     for record in NonSeekingReader(stream).iter_metadata():
                         metadata[record.name] = dict(record.metadata)
                 except (McapError, EOFError, ValueError) as exc:
-                    logger.warning("trial log %s: metadata read stopped early: %s", path, exc)
+                    logger.warning("trial log %s: metadata read stopped early: %s: %s", path, type(exc).__name__, exc)
     except OSError as exc:
         raise PoolError(f"{path}: cannot read trial log: {exc}") from None
     except (McapError, EOFError, ValueError, KeyError, TypeError) as exc:
