@@ -259,6 +259,11 @@ class SessionBuilder:
         except OSError as exc:
             raise PoolError(f"{self.staging_dir}: cannot create staging directory: {exc}") from None
 
+    @property
+    def root(self) -> Path:
+        """The session's directory while it is being built (in staging); trial paths may be relative to it."""
+        return self.staging_dir
+
     def __enter__(self) -> SessionBuilder:
         return self
 
@@ -440,6 +445,9 @@ class Pool:
 
         Raises PoolError naming the file for a corrupt session.json.
         """
+        if object_id is not None and (not isinstance(object_id, str) or not _OBJECT_ID_RE.match(object_id)):
+            raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
+                            f"got {object_id!r}")
         ids = self.object_ids() if object_id is None else [object_id]
         records = [self._load(oid, d) for oid in ids for d in self._session_dirs(oid)]
         records.sort(key=lambda r: (r.session_id, r.object_id))

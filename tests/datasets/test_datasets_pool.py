@@ -157,6 +157,8 @@ def test_bad_object_id_and_corrupt_session_file(helpers: SimpleNamespace, tmp_pa
     pool = Pool(tmp_path)
     with pytest.raises(PoolError, match="object id must be a slug"):
         pool.begin_session("../evil")
+    with pytest.raises(PoolError, match="object id must be a slug"):
+        pool.sessions("../../etc")
     final = helpers.measure(pool, "egg")
     (final / "session.json").write_text('{"format_version": 1, "session_id": ')
     with pytest.raises(PoolError, match=r"session.json: corrupt session file \(bad JSON"):
