@@ -36,6 +36,7 @@ LEFT_PAD_JOINT = 1
 RIGHT_PAD_JOINT = 2
 _ALL_JOINTS = [CARRIAGE_JOINT, LEFT_PAD_JOINT, RIGHT_PAD_JOINT]
 _PAD_JOINTS = [LEFT_PAD_JOINT, RIGHT_PAD_JOINT]
+_ARM_DEADBAND_M = 2e-6
 
 
 class SimWorld:
@@ -70,6 +71,8 @@ class SimWorld:
         self._pad_force_cap_n = self.force_limit_n / 2.0
         self._half_thickness_m = settings.pad_thickness_mm * _MM / 2.0
         self._slip_n = settings.slip_window_steps
+        self._max_gap_move_mm = settings.gripper_speed_mm_s * settings.time_step_s
+        self._arm_max_force_n = settings.arm_max_force_n
         self._shape_cache: dict[tuple[str, tuple[float, ...]], int] = {}
 
         self.table_id = self._build_table()
@@ -237,6 +240,7 @@ class SimWorld:
         self._arm_cmd_vel_m_s = 0.0
         self._rel_speeds = [0.0] * self._slip_n
         self._rel_index = 0
+        self._contacts_step = -1
         self._refresh()
 
     # ----------------------------------------------------------------------------------------------- actuators
@@ -271,6 +275,7 @@ class SimWorld:
         self._arm_goal_m = None
         self._arm_ref_m = self._q[CARRIAGE_JOINT]
         self._arm_ref_vel_m_s = 0.0
+        self._arm_cmd_vel_m_s = None  # force the hold command out on the next step
 
     def _advance_arm_reference(self) -> float:
         """Advance the carriage's motion profile by one step; the velocity command for the carriage motor."""
@@ -291,36 +296,44 @@ class SimWorld:
             else:
                 self._arm_ref_m += step
                 self._arm_ref_vel_m_s = vel
-        gain = self.settings.arm_position_gain_per_s
-        return self._arm_ref_vel_m_s + gain * (self._arm_ref_m - self._q[CARRIAGE_JOINT])
+        error_m = self._arm_ref_m - self._q[CARRIAGE_JOINT]
+        if abs(error_m) <= _ARM_DEADBAND_M:
+            # The velocity motor tracks well; skipping sub-micrometre corrections keeps the command constant at
+            # cruise speed and at rest, so it need not be re-sent every step.
+            return self._arm_ref_vel_m_s
+        return self._arm_ref_vel_m_s + self.settings.arm_position_gain_per_s * error_m
 
     # ----------------------------------------------------------------------------------------------- stepping
     def step(self) -> None:
         """Ramp the pad targets, apply the pad springs and the carriage command, and step the physics once."""
         c, g = self._client, self.gripper_id
         # Pad spring targets move toward the commanded gap at the gripper's speed.
-        max_move = self.settings.gripper_speed_mm_s * self._dt
-        diff = self._gap_goal_mm - self._gap_target_mm
+        max_move = self._max_gap_move_mm
+        target = self._gap_target_mm
+        diff = self._gap_goal_mm - target
         if diff > max_move:
-            self._gap_target_mm += max_move
+            target += max_move
         elif diff < -max_move:
-            self._gap_target_mm -= max_move
+            target -= max_move
         else:
-            self._gap_target_mm = self._gap_goal_mm
-        q_left_cmd, q_right_cmd = self._pad_q_for_gap(self._gap_target_mm)
+            target = self._gap_goal_mm
+        self._gap_target_mm = target
+        q_right_cmd = target * 0.5e-3 + self._half_thickness_m
         k, damp, cap = self._k, self._c, self._pad_force_cap_n
         q, qd = self._q, self._qd
-        f_left = k * (q_left_cmd - q[LEFT_PAD_JOINT]) - damp * qd[LEFT_PAD_JOINT]
-        f_right = k * (q_right_cmd - q[RIGHT_PAD_JOINT]) - damp * qd[RIGHT_PAD_JOINT]
+        f_left = k * (-q_right_cmd - q[1]) - damp * qd[1]
+        f_right = k * (q_right_cmd - q[2]) - damp * qd[2]
         f_left = cap if f_left > cap else (-cap if f_left < -cap else f_left)
         f_right = cap if f_right > cap else (-cap if f_right < -cap else f_right)
         pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=[f_left, f_right],
                                      physicsClientId=c)
-        vel_cmd = self._advance_arm_reference()
-        if vel_cmd != self._arm_cmd_vel_m_s:
-            pb.setJointMotorControl2(g, CARRIAGE_JOINT, pb.VELOCITY_CONTROL, targetVelocity=vel_cmd,
-                                     force=self.settings.arm_max_force_n, physicsClientId=c)
-            self._arm_cmd_vel_m_s = vel_cmd
+        if self._arm_goal_m is not None or self._arm_ref_vel_m_s != 0.0 or self._arm_cmd_vel_m_s != 0.0 \
+                or abs(self._arm_ref_m - q[0]) > _ARM_DEADBAND_M:
+            vel_cmd = self._advance_arm_reference()
+            if vel_cmd != self._arm_cmd_vel_m_s:
+                pb.setJointMotorControl2(g, CARRIAGE_JOINT, pb.VELOCITY_CONTROL, targetVelocity=vel_cmd,
+                                         force=self._arm_max_force_n, physicsClientId=c)
+                self._arm_cmd_vel_m_s = vel_cmd
         pb.stepSimulation(physicsClientId=c)
         self.step_count += 1
         self._refresh()
@@ -328,17 +341,17 @@ class SimWorld:
     def _refresh(self) -> None:
         """Read the joint states and the object's velocity once; note the relative vertical speed for slip."""
         c = self._client
-        states = pb.getJointStates(self.gripper_id, _ALL_JOINTS, physicsClientId=c)
-        self._q = [st[0] for st in states]
-        self._qd = [st[1] for st in states]
-        self._contacts_step = -1
+        s0, s1, s2 = pb.getJointStates(self.gripper_id, _ALL_JOINTS, physicsClientId=c)
+        self._q = (s0[0], s1[0], s2[0])
+        self._qd = (s0[1], s1[1], s2[1])
         if self.object_id is not None:
             vz = pb.getBaseVelocity(self.object_id, physicsClientId=c)[0][2]
-            rel = abs(vz - self._qd[CARRIAGE_JOINT]) * 1e3
+            rel = abs(vz - s0[1]) * 1e3
         else:
             rel = 0.0
-        self._rel_speeds[self._rel_index] = rel
-        self._rel_index = (self._rel_index + 1) % self._slip_n
+        i = self._rel_index
+        self._rel_speeds[i] = rel
+        self._rel_index = i + 1 if i + 1 < self._slip_n else 0
 
     # ----------------------------------------------------------------------------------------------- readings
     @property
