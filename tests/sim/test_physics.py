@@ -89,7 +89,7 @@ def test_the_grasp_holds_just_above_m_g_over_mu_and_slips_just_below(
     assert rig.arm.read_height_mm() == pytest.approx(lift_mm, abs=0.05)
     if ratio > 1.0:
         assert rise_mm > 0.95 * lift_mm, "the object should rise with the carriage"
-        assert not any(slips[500:]), "no slip once the lift is under way"
+        assert not any(slips), "no slip, not even as the lift starts"
     else:
         assert abs(rise_mm) < 1.0, "the object should stay on the table"
         assert all(slips[50 : lift_steps - 50]), "slip flagged while the carriage moves"
@@ -109,3 +109,50 @@ def test_no_command_drives_the_grasp_force_past_the_limit(make_rig, force_limit_
     noise_margin_n = 5 * rig.settings.force_noise_n * 2**0.5
     assert peak_n <= force_limit_n + noise_margin_n
     assert grasp_force(rig) == pytest.approx(force_limit_n, abs=noise_margin_n + 0.02 * force_limit_n)
+
+
+@pytest.mark.parametrize(
+    "obj",
+    [
+        PhysicalObject("box", "box", (50.0, 40.0, 80.0), 200.0, 0.8),
+        PhysicalObject("can", "cylinder", (60.0, 100.0), 300.0, 0.5),
+        PhysicalObject("cube", "box", (30.0, 30.0, 30.0), 20.0, 1.0),
+    ],
+    ids=lambda obj: obj.object_id,
+)
+def test_stepped_tightening_lands_on_the_first_level_above_the_threshold(make_rig, obj: PhysicalObject) -> None:
+    """The protocol as the collector drives it: close to 0.25 N, lift 50 mm at 5 mm/s, 2 mm per slip event."""
+    rig = make_rig(force_noise_n=0.0)
+    threshold_n = obj.mass_g * 1e-3 * G_M_S2 / obj.friction
+    rig.prepare_trial(obj)
+    rig.tactile.zero()
+    period_s = rig.clock.period_s
+    gap_mm = obj.grasp_width_mm + 6.0
+    rig.gripper.command_gap(gap_mm)
+    while abs(rig.gripper.read_gap_mm() - gap_mm) > 0.5:
+        rig.clock.tick()
+    while rig.tactile.read().grasp_force_n < 0.25:
+        gap_mm -= 5.0 * period_s
+        rig.gripper.command_gap(gap_mm)
+        rig.clock.tick()
+    peak_n = 0.0
+    for _ in range(250):
+        rig.clock.tick()
+        peak_n = max(peak_n, rig.tactile.read().grasp_force_n)
+    assert peak_n < 0.25 + 0.1, "closing at 5 mm/s must not overshoot the start force by more than 0.1 N"
+    z0_mm = rig.world.object_position_mm()[2]
+    rig.arm.move_to_height(50.0, 5.0)
+    last_slip_s = -1.0
+    while rig.arm.read_height_mm() < 49.99:
+        rig.clock.tick()
+        reading = rig.tactile.read()
+        if reading.slip and reading.t_s - last_slip_s > 0.2:
+            gap_mm -= 2.0
+            rig.gripper.command_gap(gap_mm)
+            last_slip_s = reading.t_s
+    ticks(rig, 500)
+    final_n = rig.tactile.read().grasp_force_n
+    assert not rig.tactile.read().slip
+    assert threshold_n <= final_n < threshold_n + 0.25 + 0.05
+    # Each 2 mm step comes 0.2 s (1 mm of lift) after the last, so the object slips on the way up, then rides.
+    assert rig.world.object_position_mm()[2] - z0_mm > 20.0, "the object is lifted off the table"
