@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ import numpy as np
 import pandas as pd
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Log_pb2 import Log
+from google.protobuf.message import DecodeError
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
@@ -40,6 +42,7 @@ from mcap.records import Schema
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
+from zstandard import ZstdError
 
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -85,6 +88,9 @@ _PROTOBUF_TOPICS: dict[str, type] = {"/camera/pregrasp": CompressedImage, "/log"
 #: Every topic of a trial log, with its schema name.
 TOPICS: dict[str, str] = {**{t: s for t, (s, _) in _JSON_SCHEMAS.items()},
                           **{t: c.DESCRIPTOR.full_name for t, c in _PROTOBUF_TOPICS.items()}}
+
+#: What a damaged or cut-short file can raise from the mcap, zstd and protobuf layers.
+_DAMAGED = (McapError, EOFError, ValueError, KeyError, TypeError, IndexError, struct.error, ZstdError, DecodeError)
 
 _ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
 _TACTILE_FORMAT = '{"t_s":%r,"finger_forces_n":[%r,%r],"grasp_force_n":%r,"slip":%s}'
@@ -362,10 +368,10 @@ def read_trial_log(path: Path) -> TrialLog:
     try:
         with open(path, "rb") as stream:
             factories = [JsonDecoderFactory(), ProtobufDecoderFactory()]
-            reader = make_reader(stream, decoder_factories=factories)
+            reader = make_reader(stream, validate_crcs=True, decoder_factories=factories)
             try:
                 summary = reader.get_summary()
-            except (McapError, EOFError, ValueError) as exc:
+            except _DAMAGED as exc:
                 logger.warning("trial log %s has no readable summary (%s); reading it linearly", path, exc)
                 summary = None
             complete = summary is not None
@@ -374,7 +380,7 @@ def read_trial_log(path: Path) -> TrialLog:
                     metadata[record.name] = dict(record.metadata)
             else:
                 stream.seek(0)
-                reader = NonSeekingReader(stream, decoder_factories=factories)
+                reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=factories)
             # A cut file is read in file order: sorting would need the whole stream, and it ends in an error.
             messages = reader.iter_decoded_messages(log_time_order=complete)
             try:
@@ -398,7 +404,7 @@ def read_trial_log(path: Path) -> TrialLog:
                             raise PoolError(f"{path}: the pre-grasp image ({decoded.format}) does not decode")
                         image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
                         image_t_ns = message.log_time
-            except (McapError, EOFError, ValueError) as exc:
+            except _DAMAGED as exc:
                 if complete:
                     raise
                 logger.warning("trial log %s ends early: %s: %s", path, type(exc).__name__, exc)
@@ -408,11 +414,11 @@ def read_trial_log(path: Path) -> TrialLog:
                 try:
                     for record in NonSeekingReader(stream).iter_metadata():
                         metadata[record.name] = dict(record.metadata)
-                except (McapError, EOFError, ValueError) as exc:
+                except _DAMAGED as exc:
                     logger.warning("trial log %s: metadata read stopped early: %s: %s", path, type(exc).__name__, exc)
     except OSError as exc:
         raise PoolError(f"{path}: cannot read trial log: {exc}") from None
-    except (McapError, EOFError, ValueError, KeyError, TypeError) as exc:
+    except _DAMAGED as exc:
         raise PoolError(f"{path}: not a readable trial log: {type(exc).__name__}: {exc}") from None
 
     own = metadata.pop(_OWN_METADATA, {})
@@ -425,9 +431,12 @@ def read_trial_log(path: Path) -> TrialLog:
     for name, values in metadata.items():
         if json_keys is None:  # not written by forcepool: decode whatever reads as JSON
             decoded_metadata[name] = {k: _decode_metadata_value(v) for k, v in values.items()}
-        else:
-            keys = set(json_keys.get(name, ()))
+            continue
+        keys = set(json_keys.get(name, ()))
+        try:
             decoded_metadata[name] = {k: json.loads(v) if k in keys else v for k, v in values.items()}
+        except ValueError as exc:
+            raise PoolError(f"{path}: metadata record {name!r} holds a value that is not JSON: {exc}") from None
 
     def seconds(ns: int) -> float:
         return (ns - epoch_ns) / 1e9

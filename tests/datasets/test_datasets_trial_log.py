@@ -163,3 +163,30 @@ def test_tactile_logging_cost(tmp_path: Path, record_property) -> None:  # type:
     print(f"tactile logging: {per_message_us:.1f} us per message")
     assert per_message_us < 200  # generous bound for slow CI; measured ~16 us on the dev machine
     assert len(read_trial_log(tmp_path / "perf.mcap").tactile) == n
+
+
+def test_damaged_files_are_read_or_a_pool_error(tmp_path: Path, helpers: SimpleNamespace) -> None:
+    """Cuts and bit flips anywhere in a log give a TrialLog or a PoolError, never another exception."""
+    import random
+
+    path = tmp_path / "good.mcap"
+    write_full_log(path, helpers.random_image(1))
+    data = path.read_bytes()
+    rng = random.Random(1234)
+    damaged = tmp_path / "damaged.mcap"
+    outcomes = {"read": 0, "error": 0}
+    for k in range(120):
+        blob = bytearray(data)
+        if k % 2:
+            blob = blob[: rng.randrange(len(blob))]
+        else:
+            for _ in range(3):
+                blob[rng.randrange(len(blob))] ^= 0xFF
+        damaged.write_bytes(bytes(blob))
+        try:
+            read_trial_log(damaged)
+            outcomes["read"] += 1
+        except PoolError as exc:
+            assert str(damaged) in str(exc)
+            outcomes["error"] += 1
+    assert outcomes["read"] > 0 and outcomes["error"] > 0
