@@ -118,7 +118,8 @@ def run_campaign(
     physical = physical_object(obj)
     result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
     started_at = _utc_now()
-    epoch_ns = time.time_ns()
+    # Logs stamp rig-clock seconds after this epoch: the wall time at which the rig clock read zero.
+    epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
     interrupted = False
     rig_record = rig.describe()
     with pool.begin_session(obj.id) as session:
@@ -136,7 +137,7 @@ def run_campaign(
                 break
         _conclude(result, params, interrupted)
         record: dict[str, Any] = {
-            "object": asdict(obj),
+            "object": obj.to_dict(),
             "protocol": params.as_record(),
             "rig": rig_record,
             "seed": seed,
@@ -177,11 +178,11 @@ def _run_one_trial(
     log_path = session.log_path(index)
     metadata = {
         "protocol": params.as_record(),
-        "object": asdict(obj),
+        "object": obj.to_dict(),
         "rig": rig_record,
         "trial": {"index": index, "seed": seed},
     }
-    with TrialLogWriter(log_path, epoch_ns + round(rig.clock.now_s() * 1e9), metadata) as log:
+    with TrialLogWriter(log_path, epoch_ns, metadata) as log:
         run = TrialRunner(rig, log, on_step=on_step).run(machine)
     image_rel: str | None = None
     if run.image is not None:

@@ -8,14 +8,14 @@ Exit codes (also in the README and `collect --help`):
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
 import sys
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional, TypeVar
 
-import click
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -23,6 +23,7 @@ from rich.table import Table
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
 from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.collector.params import ProtocolParams
+from forcepool.collector.protocol import Outcome
 from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG, open_rig
@@ -62,16 +63,36 @@ PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
 JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
 
 
+_Command = TypeVar("_Command", bound=Callable[..., Optional[int]])
+
+
+def _exits_cleanly(command: _Command) -> _Command:
+    """Turn a command's return value into its exit code, and every expected failure into one line and its code."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> None:
+        try:
+            code = command(*args, **kwargs)
+        except ForcepoolError as error:
+            _err.print(f"error: {error}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(error.exit_code) from None
+        except KeyboardInterrupt:
+            _err.print("interrupted: the arm was lowered and the gripper opened; the session so far is in the pool")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        raise typer.Exit(code or EXIT_OK)
+
+    return wrapper  # type: ignore[return-value]
+
+
 def _catalog(files: Optional[list[Path]]) -> Catalog:
     return load_catalog(list(files or []))
 
 
 def _lookup(catalog: Catalog, object_id: str) -> CatalogObject:
-    if object_id in catalog:
-        return catalog[object_id]
-    closest = catalog.closest_ids(object_id)
-    hint = f"; did you mean {', '.join(closest)}?" if closest else ""
-    raise ConfigurationError(f"unknown object {object_id!r}{hint} (`collect objects list` shows them all)")
+    try:
+        return catalog.get(object_id)
+    except ConfigurationError as error:
+        raise ConfigurationError(f"{error} (`collect objects list` shows them all)") from None
 
 
 def _print_json(data: Any) -> None:
@@ -106,6 +127,7 @@ def _campaign_json(result: CampaignResult) -> dict[str, Any]:
 
 
 @app.command()
+@_exits_cleanly
 def run(
     object_id: str = typer.Option(..., "--object", help="The catalog id of the object to measure, e.g. mustard."),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Trials per object (default 3)."),
@@ -150,11 +172,14 @@ def run(
     if result.status == CampaignStatus.MEASURED:
         return EXIT_OK
     if not json_output:
-        _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}")
+        _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}", markup=False)
+    if result.trials and result.trials[-1].status == Outcome.DEVICE_FAULT.value:
+        return EXIT_DEVICE_FAULT
     return EXIT_NEEDS_TELEOP
 
 
 @objects_app.command("list")
+@_exits_cleanly
 def objects_list(catalog: Optional[list[Path]] = CatalogOption, json_output: bool = JsonOption) -> int:
     """List the objects in the catalog (built-in plus --catalog files)."""
     objects = list(_catalog(catalog))
@@ -171,28 +196,22 @@ def objects_list(catalog: Optional[list[Path]] = CatalogOption, json_output: boo
     return EXIT_OK
 
 
-def _clean(value: Any) -> Any:
-    """A pandas cell as plain JSON data (NaN and NA become null)."""
+def _plain(value: Any) -> Any:
+    """A pandas cell as plain JSON data: arrays become lists, missing values null."""
     if hasattr(value, "tolist"):
-        value = value.tolist()
+        return value.tolist()
     if isinstance(value, float) and math.isnan(value):
         return None
-    try:
-        import pandas as pd
-
-        if not isinstance(value, (list, dict)) and pd.isna(value):
-            return None
-    except (TypeError, ValueError):
-        pass
     return value
 
 
 @pool_app.command("list")
+@_exits_cleanly
 def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
     """List the pool: one row per object's latest successful measurement."""
     table_df = load_pool_table(pool)
     if json_output:
-        _print_json([{k: _clean(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
+        _print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
         return EXIT_OK
     table = Table(title=f"pool {pool}: {len(table_df)} objects measured")
     for column in ("id", "category", "mass (g)", "F* (N)", "trial forces (N)", "source", "sessions"):
@@ -207,6 +226,7 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
 
 
 @pool_app.command("show")
+@_exits_cleanly
 def pool_show(
     object_id: str = typer.Argument(..., help="The object's id."), pool: Path = PoolOption, json_output: bool = JsonOption
 ) -> int:
@@ -215,38 +235,24 @@ def pool_show(
     if not sessions:
         raise ConfigurationError(f"no sessions for {object_id!r} in pool {pool}")
     if json_output:
-        _print_json({"object": object_id, "sessions": [s.to_dict() for s in sessions]})
+        _print_json({"object": object_id, "sessions": [{**s.record, "dir": str(s.dir)} for s in sessions]})
         return EXIT_OK
     for s in sessions:
         f_star = f"{s.f_star_n:.2f} N" if s.f_star_n is not None else "none"
         _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
-        if s.failure_reason:
-            _out.print(f"  reason: {s.failure_reason}")
+        if s.record.get("failure_reason"):
+            _out.print(f"  reason: {s.record['failure_reason']}", markup=False)
         for t in s.trials:
-            force = f"{t['force_n']:.3f} N" if t.get("force_n") is not None else "-"
-            _out.print(f"  trial {t['index']}: {t['status']}  {force}  slips {t['slip_events']}  log {t['log']}")
-        _out.print(f"  dir: {s.path}")
+            force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
+            _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  log {t.log_path}", markup=False)
+        _out.print(f"  dir: {s.dir}", markup=False)
     return EXIT_OK
 
 
-def main(argv: Optional[list[str]] = None) -> None:
-    """Entry point of the `collect` console script: one clear line and a distinct exit code for every failure."""
+def main() -> None:
+    """Entry point of the `collect` console script."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        code = app(args=argv, standalone_mode=False)
-    except click.exceptions.UsageError as error:
-        error.show()
-        code = EXIT_BAD_INPUT
-    except (KeyboardInterrupt, click.exceptions.Abort):
-        _err.print("interrupted: the arm was lowered and the gripper opened; the session so far is in the pool")
-        code = EXIT_INTERRUPTED
-    except ForcepoolError as error:
-        _err.print(f"error: {error}", markup=False, highlight=False)
-        code = error.exit_code
-    except click.exceptions.ClickException as error:
-        error.show()
-        code = error.exit_code
-    sys.exit(code if isinstance(code, int) else EXIT_OK)
+    app()
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ def _default_timeouts_s() -> dict[str, float]:
         "zeroing": 5.0,
         "capturing": 10.0,
         "approaching": 15.0,
-        "closing": 30.0,
+        "closing": 60.0,
         "settling": 30.0,
         "lowering": 30.0,
         "releasing": 10.0,
@@ -47,6 +47,11 @@ class ProtocolParams:
     approach_margin_mm: float = 6.0
     close_speed_mm_s: float = 4.0
     contact_force_n: float = 0.05
+    # Contact and the start force count only once they hold this long, so one noisy sample does not stop the close.
+    force_confirm_s: float = 0.006
+    # With the object's width known, fingers that close this far inside it without reaching the start force have
+    # found no object (the measured gap, unlike the commanded one, stops at the object's surface).
+    contact_search_mm: float = 15.0
     # A slip within this window after a tightening is the same slip, not a new one.
     slip_refractory_s: float = 0.2
     # After the lift, no slip for this long before the trial force is taken (the mean over this window).
@@ -65,7 +70,8 @@ class ProtocolParams:
     def __post_init__(self) -> None:
         positive = (
             "start_force_n", "lift_height_mm", "lift_speed_mm_s", "tighten_step_mm", "round_step_n",
-            "force_limit_n", "approach_speed_mm_s", "close_speed_mm_s", "contact_force_n", "lower_speed_mm_s",
+            "force_limit_n", "approach_speed_mm_s", "close_speed_mm_s", "contact_force_n", "contact_search_mm",
+            "lower_speed_mm_s",
             "gap_tolerance_mm", "height_tolerance_mm",
         )
         for name in positive:

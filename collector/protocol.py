@@ -163,6 +163,8 @@ class TrialMachine:
         self._start_force_n: float | None = None
         self._peak_force_n = 0.0
         self._low_force_since_s: float | None = None
+        self._above_since_s: float | None = None
+        self._over_limit_since_s: float | None = None
         self._settle_samples: list[tuple[float, float]] = []
         self._abort_reason: str | None = None
         self._result: TrialResult | None = None
@@ -239,7 +241,7 @@ class TrialMachine:
 
     def _approaching(self, obs: Observation, dt_s: float) -> None:
         target_mm = self._approach_target_mm()
-        if obs.grasp_force_n >= self.params.contact_force_n:
+        if self._confirmed(obs, self.params.contact_force_n):
             self._event(obs, "contact", f"contact during approach at {obs.gap_mm:.1f} mm", gap_mm=obs.gap_mm)
             self._enter(State.CLOSING, obs)
             return
@@ -250,7 +252,7 @@ class TrialMachine:
 
     def _closing(self, obs: Observation, dt_s: float) -> None:
         force_n = obs.grasp_force_n
-        if force_n >= self.params.start_force_n:
+        if self._confirmed(obs, self.params.start_force_n):
             self._start_force_n = force_n
             self._event(obs, "start_force", f"start force reached: {force_n:.3f} N", force_n=force_n, gap_mm=obs.gap_mm)
             self._enter(State.LIFTING, obs)
@@ -261,6 +263,15 @@ class TrialMachine:
                 Outcome.NO_CONTACT,
                 f"closed to the minimum gap ({self.min_gap_mm:.1f} mm) at {force_n:.3f} N, "
                 f"below the start force {self.params.start_force_n} N",
+                obs,
+            )
+            return
+        width_mm = self.object_width_mm
+        if width_mm is not None and obs.gap_mm < width_mm - self.params.contact_search_mm:
+            self._fail(
+                Outcome.NO_CONTACT,
+                f"closed to {obs.gap_mm:.1f} mm, {self.params.contact_search_mm:g} mm inside the object's width "
+                f"({width_mm:g} mm), at {force_n:.3f} N: no object between the fingers",
                 obs,
             )
             return
@@ -315,7 +326,13 @@ class TrialMachine:
         """Answer slips with tightenings and detect a lost grip or the force limit. True when the trial failed."""
         p = self.params
         force_n = obs.grasp_force_n
-        if force_n > p.force_limit_n:
+        # Over the limit for force_confirm_s, not one sample: contact forces ring for a few milliseconds when a
+        # heavy object stops slipping, while the actuator's force ceiling holds the squeeze itself below the limit.
+        if force_n <= p.force_limit_n:
+            self._over_limit_since_s = None
+        elif self._over_limit_since_s is None:
+            self._over_limit_since_s = obs.t_s
+        if self._over_limit_since_s is not None and obs.t_s - self._over_limit_since_s >= p.force_confirm_s:
             self._fail(Outcome.FORCE_LIMIT, f"grasp force {force_n:.2f} N exceeds the limit {p.force_limit_n} N", obs)
             return True
         if force_n < p.drop_force_fraction * p.start_force_n:
@@ -349,6 +366,15 @@ class TrialMachine:
             )
         return False
 
+    def _confirmed(self, obs: Observation, threshold_n: float) -> bool:
+        """Whether the grasp force has been at or above threshold_n for force_confirm_s (a sample per call)."""
+        if obs.grasp_force_n < threshold_n:
+            self._above_since_s = None
+            return False
+        if self._above_since_s is None:
+            self._above_since_s = obs.t_s
+        return obs.t_s - self._above_since_s >= self.params.force_confirm_s
+
     def _approach_target_mm(self) -> float:
         if self.object_width_mm is None:
             return self._gap_command_mm
@@ -358,6 +384,7 @@ class TrialMachine:
         previous = self.state
         self.state = state
         self._t_state_s = obs.t_s
+        self._above_since_s = None
         self._event(
             obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
             state_from=previous.value if previous else None, state_to=state.value,

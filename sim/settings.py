@@ -40,8 +40,11 @@ class SimSettings:
 
     # Gripper.
     open_gap_mm: float = 104.0
-    min_gap_mm: float = 0.0
-    gripper_speed_mm_s: float = 40.0
+    # The pads' spring targets may cross (a negative gap): that is how the compliant fingers squeeze harder than
+    # their contact position allows. At about 0.125 N of grasp force per mm, 10 N needs 80 mm past contact.
+    min_gap_mm: float = -100.0
+    # About what an XM430 at LEGATO's profile velocity gives at the fingertips.
+    gripper_speed_mm_s: float = 100.0
 
     # Arm (the lift carriage).
     arm_accel_mm_s2: float = 100.0

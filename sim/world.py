@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as pb
+from forcepool.sim._pybullet import pb
 
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.protocols.errors import ConfigurationError

@@ -244,3 +244,25 @@ def test_bad_parameters_are_configuration_errors(make_plant, run) -> None:
         ProtocolParams().with_overrides(lift_mm=3)
     with pytest.raises(ConfigurationError, match="trials"):
         ProtocolParams(trials=0)
+
+
+def test_force_above_the_limit_fails_only_when_it_lasts(make_plant, run) -> None:
+    params = ProtocolParams(force_limit_n=5.0, force_confirm_s=0.006)
+    plant = make_plant(hold_force_n=0.0)
+    machine = machine_for(plant, params)
+    while machine.state is not State.LIFTING:
+        plant.apply(machine.step(plant.observe()))
+        plant.advance()
+    t0 = plant.t_s
+    obs = plant.observe()
+
+    def at(i: int, force_n: float) -> Observation:
+        return Observation(t0 + i * 0.002, (force_n / 2, force_n / 2), False, obs.gap_mm, obs.height_mm)
+
+    machine.step(at(1, 7.0))  # one ringing sample past the limit
+    machine.step(at(2, 1.0))
+    assert machine.state is State.LIFTING
+    for i in range(3, 8):  # past the limit for 8 ms
+        machine.step(at(i, 7.0))
+    assert machine.state is State.LOWERING
+    assert "exceeds the limit" in next(e.text for e in machine.events if e.kind == "outcome")

@@ -1,0 +1,122 @@
+"""The `collect` command as a user runs it: the installed console script, on the built-in simulation."""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
+
+def collect(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([COLLECT, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def mustard_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    workdir = tmp_path_factory.mktemp("mustard")
+    return workdir, collect("run", "--object", "mustard", "--json", cwd=workdir)
+
+
+def test_run_mustard_prints_f_star_and_leaves_three_readable_logs(mustard_run) -> None:
+    workdir, proc = mustard_run
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)  # stdout holds the JSON object and nothing else
+    assert out["object"] == "mustard"
+    assert out["status"] == "measured"
+    forces = out["trial_forces_n"]
+    assert len(forces) == 3
+    assert out["f_star_n"] == pytest.approx(math.ceil(round(statistics.median(forces) / 0.25, 9)) * 0.25)
+    session = Path(out["session"])
+    assert session.is_dir() and session.is_relative_to(workdir / "pool")
+    assert len(out["trials"]) == 3
+    for trial in out["trials"]:
+        assert trial["status"] == "measured"
+        assert trial["force_n"] > 0
+        assert trial["slip_events"] >= 1
+        assert trial["protocol_time_s"] > 10.0  # the lift alone is 50 mm at 5 mm/s
+        log = Path(trial["log"])
+        assert log.is_file() and log.is_relative_to(session)
+        with log.open("rb") as stream:
+            reader = make_reader(stream)
+            topics = {channel.topic for channel in reader.get_summary().channels.values()}
+            assert {"/tactile", "/camera/pregrasp", "/protocol/events"} <= topics
+            assert sum(1 for _ in reader.iter_messages(topics=["/tactile"])) > 5000
+
+
+def test_pool_list_and_show_after_a_run(mustard_run) -> None:
+    workdir, proc = mustard_run
+    assert proc.returncode == 0, proc.stderr
+    run_out = json.loads(proc.stdout)
+    listing = collect("pool", "list", "--json", cwd=workdir)
+    assert listing.returncode == 0, listing.stderr
+    rows = json.loads(listing.stdout)
+    assert [row["id"] for row in rows] == ["mustard"]
+    assert rows[0]["f_star_n"] == run_out["f_star_n"]
+    assert rows[0]["source"] == "auto"
+    shown = collect("pool", "show", "mustard", "--json", cwd=workdir)
+    assert shown.returncode == 0, shown.stderr
+    sessions = json.loads(shown.stdout)["sessions"]
+    assert len(sessions) == 1 and sessions[0]["f_star_n"] == run_out["f_star_n"]
+    human = collect("pool", "list", cwd=workdir)
+    assert human.returncode == 0 and "mustard" in human.stdout
+
+
+def test_unknown_object_is_one_line_with_the_closest_ids_and_writes_nothing(tmp_path: Path) -> None:
+    proc = collect("run", "--object", "mustrd", cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "mustrd" in lines[0] and "mustard" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_malformed_catalog_is_one_clear_line(tmp_path: Path) -> None:
+    bad = tmp_path / "mine.toml"
+    bad.write_text('[[object]]\nid = "brick"\nname = "brick"\ncategory = "cuboid"\nmass_g = -3\n'
+                   'shape = "box"\nsize_mm = [50, 50, 50]\nfriction = 0.5\n')
+    proc = collect("objects", "list", "--catalog", str(bad), cwd=tmp_path)
+    assert proc.returncode == 2
+    line = proc.stderr.strip()
+    assert len(line.splitlines()) == 1 and "mine.toml" in line and "brick" in line and "mass_g" in line
+
+
+def test_objects_list_covers_every_category(tmp_path: Path) -> None:
+    proc = collect("objects", "list", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    objects = json.loads(proc.stdout)
+    assert len(objects) >= 20
+    assert {o["category"] for o in objects} == {
+        "fragile-light", "fragile-heavy", "cuboid", "cylinder", "bottle", "odd"
+    }
+    assert "mustard" in {o["id"] for o in objects}
+
+
+def test_an_object_beyond_the_force_limit_needs_teleoperation(tmp_path: Path) -> None:
+    mine = tmp_path / "heavy.toml"
+    mine.write_text('[[object]]\nid = "anvil"\nname = "slippery anvil"\ncategory = "cuboid"\nmass_g = 1400\n'
+                    'shape = "box"\nsize_mm = [60, 60, 120]\nfriction = 0.5\n')
+    proc = collect("run", "--object", "anvil", "--catalog", str(mine), "--trials", "1", "--json", cwd=tmp_path)
+    assert proc.returncode == 3, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["status"] == "needs_teleop"
+    assert out["f_star_n"] is None
+    assert out["trials"][0]["status"] == "force_limit"
+    assert "force_limit" in out["failure_reason"]
+    assert Path(out["session"]).is_dir()  # the failed campaign is recorded too
+
+
+def test_help_explains_the_exit_codes(tmp_path: Path) -> None:
+    proc = collect("--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    for words in ("needs teleoperation", "bad input", "device fault"):
+        assert words in proc.stdout
+    run_help = collect("run", "--help", cwd=tmp_path)
+    assert run_help.returncode == 0 and "--object" in run_help.stdout and "--pool" in run_help.stdout
