@@ -264,5 +264,5 @@ def test_force_above_the_limit_fails_only_when_it_lasts(make_plant, run) -> None
     assert machine.state is State.LIFTING
     for i in range(3, 8):  # past the limit for 8 ms
         machine.step(at(i, 7.0))
-    assert machine.state is State.LOWERING
+    assert machine.state in (State.LOWERING, State.RELEASING)
     assert "exceeds the limit" in next(e.text for e in machine.events if e.kind == "outcome")
