@@ -27,10 +27,12 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
+    import pandas as pd
 
 from forcepool.protocols.errors import PoolError
 
@@ -479,6 +481,8 @@ def load_pool_table(root: Path) -> pd.DataFrame:
     sessions of the object, whatever their status). An empty pool gives an empty DataFrame with these columns;
     a root that does not exist is a PoolError (most likely a wrong path).
     """
+    import pandas as pd
+
     pool = Pool(Path(root))
     if not pool.root.exists():
         raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")

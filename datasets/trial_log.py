@@ -27,11 +27,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Callable
+from typing import IO, TYPE_CHECKING, Any, Callable
 
 import cv2
 import numpy as np
-import pandas as pd
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message import DecodeError
@@ -43,6 +42,9 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 from zstandard import ZstdError
+
+if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
+    import pandas as pd
 
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -440,6 +442,8 @@ def read_trial_log(path: Path) -> TrialLog:
 
     def seconds(ns: int) -> float:
         return (ns - epoch_ns) / 1e9
+
+    import pandas as pd
 
     frames: dict[str, pd.DataFrame] = {}
     for topic, columns in _COLUMNS.items():
