@@ -18,10 +18,10 @@ import cv2
 
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.protocol import Outcome, TrialMachine
+from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool
-from forcepool.datasets.trial_log import TrialLogWriter
 from forcepool.drivers.interfaces import PhysicalObject, Rig
 
 _log = logging.getLogger(__name__)
@@ -122,11 +122,13 @@ def run_campaign(
     epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
     interrupted = False
     rig_record = rig.describe()
-    with pool.begin_session(obj.id) as session:
+    with pool.begin_session(obj.id) as session, LogWorker() as log_worker:
         for index in range(1, params.trials + 1):
             if on_trial_start is not None:
                 on_trial_start(index)
-            summary = _run_one_trial(rig, physical, obj, params, session, index, seed, epoch_ns, rig_record, on_step)
+            summary = _run_one_trial(
+                rig, physical, obj, params, session, log_worker, index, seed, epoch_ns, rig_record, on_step
+            )
             result.trials.append(summary)
             if on_trial_end is not None:
                 on_trial_end(index, summary)
@@ -161,6 +163,7 @@ def _run_one_trial(
     obj: CatalogObject,
     params: ProtocolParams,
     session: Any,
+    log_worker: LogWorker,
     index: int,
     seed: int,
     epoch_ns: int,
@@ -182,7 +185,7 @@ def _run_one_trial(
         "rig": rig_record,
         "trial": {"index": index, "seed": seed},
     }
-    with TrialLogWriter(log_path, epoch_ns, metadata) as log:
+    with log_worker.open(log_path, epoch_ns, metadata) as log:
         run = TrialRunner(rig, log, on_step=on_step).run(machine)
     image_rel: str | None = None
     if run.image is not None:

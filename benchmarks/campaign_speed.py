@@ -1,0 +1,121 @@
+"""How fast the 3-trial mustard campaign runs on the built-in simulation, against bare PyBullet stepping.
+
+Prints, measured in this run:
+- the whole `collect run --object mustard --json` command (Python start-up included): wall time, simulated
+  protocol time, and their ratio, the real-time factor (aim: at least 20);
+- the same campaign in process (no start-up), against the time its own `stepSimulation` calls took (bare
+  PyBullet stepping of the same scene, with the same contacts, for the same number of steps): their ratio is the
+  stack's overhead (aim: at most 2). For reference, bare stepping of the scene at rest (object between the open
+  pads, no contact) for the same number of steps is printed too.
+
+Usage: python benchmarks/campaign_speed.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from forcepool.collector.campaign import physical_object, run_campaign
+from forcepool.collector.params import ProtocolParams
+from forcepool.datasets.catalog import load_catalog
+from forcepool.datasets.pool import Pool
+from forcepool.drivers.registry import open_rig
+from forcepool.sim._pybullet import pb
+
+OBJECT_ID = "mustard"
+
+
+def command_run(workdir: Path) -> tuple[float, float]:
+    """Wall time and simulated protocol time of one `collect run` command."""
+    collect = str(Path(sys.executable).with_name("collect"))
+    start_s = time.perf_counter()
+    proc = subprocess.run(
+        [collect, "run", "--object", OBJECT_ID, "--json", "--pool", str(workdir / "pool")],
+        capture_output=True, text=True, check=True,
+    )
+    wall_s = time.perf_counter() - start_s
+    out = json.loads(proc.stdout)
+    return wall_s, sum(t["protocol_time_s"] for t in out["trials"])
+
+
+def in_process_run(workdir: Path) -> tuple[float, float, int]:
+    """Wall time of the campaign in this process, the part of it spent in stepSimulation, and the step count."""
+    obj = load_catalog().get(OBJECT_ID)
+    stepping_s = 0.0
+    step_simulation = pb.stepSimulation
+
+    def timed_step(*args: object, **kwargs: object) -> object:
+        nonlocal stepping_s
+        start_s = time.perf_counter()
+        result = step_simulation(*args, **kwargs)
+        stepping_s += time.perf_counter() - start_s
+        return result
+
+    pb.stepSimulation = timed_step
+    try:
+        with open_rig("sim", seed=0) as rig:
+            start_s = time.perf_counter()
+            run_campaign(rig, obj, ProtocolParams(), Pool(workdir / "pool-inproc"), seed=0)
+            wall_s = time.perf_counter() - start_s
+            steps = round(rig.clock.now_s() / rig.clock.period_s)
+    finally:
+        pb.stepSimulation = step_simulation
+    return wall_s, stepping_s, steps
+
+
+def bare_stepping(steps: int) -> float:
+    """Wall time of `steps` bare stepSimulation calls on the same scene (mustard between the open pads)."""
+    obj = load_catalog().get(OBJECT_ID)
+    with open_rig("sim", seed=0) as rig:
+        rig.prepare_trial(physical_object(obj))
+        client = rig.world.client_id
+        start_s = time.perf_counter()
+        for _ in range(steps):
+            pb.stepSimulation(physicsClientId=client)
+        return time.perf_counter() - start_s
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each measurement; the median is printed")
+    args = parser.parse_args()
+    commands, in_process, stepping, at_rest = [], [], [], []
+    protocol_s = 0.0
+    steps = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.repeats):
+            workdir = Path(tmp) / f"run{i}"
+            workdir.mkdir()
+            wall_s, protocol_s = command_run(workdir)
+            commands.append(wall_s)
+            wall_s, stepping_s, steps = in_process_run(workdir)
+            in_process.append(wall_s)
+            stepping.append(stepping_s)
+            at_rest.append(bare_stepping(steps))
+    command_s = statistics.median(commands)
+    in_process_s = statistics.median(in_process)
+    stepping_s = statistics.median(stepping)
+    at_rest_s = statistics.median(at_rest)
+    us = 1e6 / steps
+    print(f"campaign: {OBJECT_ID}, 3 trials, {steps} physics steps, {protocol_s:.1f} s simulated protocol time"
+          f" (median of {args.repeats} runs)")
+    print(f"collect run, whole command:     {command_s:6.2f} s wall, real-time factor {protocol_s / command_s:5.1f}x"
+          "  (aim >= 20x)")
+    print(f"campaign in process:            {in_process_s:6.2f} s wall, real-time factor "
+          f"{protocol_s / in_process_s:5.1f}x, {in_process_s * us:5.1f} us/step")
+    print(f"  of which stepSimulation:      {stepping_s:6.2f} s, {stepping_s * us:5.1f} us/step")
+    print(f"stack overhead (campaign / its stepSimulation): {in_process_s / stepping_s:4.2f}x  (aim <= 2x)")
+    print(f"bare stepSimulation at rest:    {at_rest_s:6.2f} s, {at_rest_s * us:5.1f} us/step "
+          f"(campaign / this: {in_process_s / at_rest_s:4.2f}x)")
+    print(f"start-up and exit (command - in process): {command_s - in_process_s:5.2f} s")
+
+
+if __name__ == "__main__":
+    main()

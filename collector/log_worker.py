@@ -1,0 +1,190 @@
+"""Trial logs written by a child process, so the control loop never waits on encoding, compression or the disk.
+
+A 500 Hz loop has 2 ms a step. Writing MCAP in the loop costs about 10 us a message, and every 1 MB chunk is
+zstd-compressed inside one ``add_message`` call, a pause of several milliseconds. Here the loop only appends each
+call to a batch; full batches go down a pipe to a worker process that owns the
+:class:`~forcepool.datasets.trial_log.TrialLogWriter`. Closing a trial's log waits until the worker has finished the
+file, so a session is committed only with complete logs.
+
+The worker ignores Ctrl-C (the operator's interrupt is the control loop's to handle) and, if the control process
+dies, finishes the open file before it exits, so a log is never left unreadable.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import signal
+from multiprocessing.connection import Connection
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Mapping
+
+import numpy as np
+
+from forcepool.protocols.errors import PoolError
+
+_log = logging.getLogger(__name__)
+
+# Calls per batch sent to the worker: large enough that pickling is a fraction of a microsecond a call.
+BATCH_CALLS = 256
+_OPEN, _CLOSE = "_open", "_close"
+
+
+def _serve(conn: Connection) -> None:
+    """The worker's loop: apply batches of calls to the open writer; answer each close with its error or None."""
+    from forcepool.datasets.trial_log import TrialLogWriter
+
+    writer: TrialLogWriter | None = None
+    failure: str | None = None
+    while True:
+        try:
+            batch = conn.recv()
+        except (EOFError, OSError):
+            if writer is not None:  # the control process is gone: leave a finished, readable file
+                writer.close()
+            return
+        for name, args in batch:
+            try:
+                if name == _OPEN:
+                    failure = None
+                    writer = TrialLogWriter(*args)
+                elif name == _CLOSE:
+                    if writer is not None:
+                        writer.close()
+                    conn.send(failure)
+                    writer, failure = None, None
+                elif writer is not None and failure is None:
+                    if name == "event":
+                        t_s, kind, text, fields = args
+                        writer.event(t_s, kind, text, **fields)
+                    else:
+                        getattr(writer, name)(*args)
+            except Exception as error:  # noqa: BLE001 - reported to the control process at close
+                failure = failure or f"{type(error).__name__}: {error}"
+                _log.error("trial log writer failed: %s", failure)
+
+
+class LogWorker:
+    """One worker process for the trial logs of a campaign. A context manager; leaving it stops the worker."""
+
+    def __init__(self) -> None:
+        context = multiprocessing.get_context("spawn")  # no fork of a process that holds a physics client
+        self._conn, child_conn = context.Pipe()
+        self._process = context.Process(target=_serve, args=(child_conn,), name="forcepool-log-writer", daemon=True)
+        # Started with SIGINT blocked, a mask the child inherits: Ctrl-C reaches only the control process.
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self._process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        child_conn.close()
+
+    @property
+    def pid(self) -> int | None:
+        """The worker's process id."""
+        return self._process.pid
+
+    def open(self, path: Path, epoch_ns: int, metadata: Mapping[str, Mapping[str, Any]]) -> "QueuedTrialLog":
+        """Start a trial's log at path; see TrialLogWriter for epoch_ns and metadata."""
+        return QueuedTrialLog(self, Path(path), [(_OPEN, (Path(path), epoch_ns, dict(metadata)))])
+
+    def send(self, batch: list[tuple[str, tuple[Any, ...]]]) -> None:
+        """Hand a batch of calls to the worker."""
+        try:
+            self._conn.send(batch)
+        except (BrokenPipeError, EOFError, OSError) as error:
+            raise PoolError(f"the trial log writer process has stopped ({error})") from None
+
+    def wait_closed(self, path: Path) -> None:
+        """Wait until the worker has finished the log at path; raises PoolError if writing it failed."""
+        try:
+            failure = self._conn.recv()
+        except (EOFError, OSError) as error:
+            raise PoolError(f"{path}: the trial log writer process stopped before finishing it ({error})") from None
+        if failure is not None:
+            raise PoolError(f"{path}: writing the trial log failed: {failure}")
+
+    def shutdown(self) -> None:
+        """Stop the worker (safe to call twice)."""
+        if self._process.is_alive():
+            self._conn.close()
+            self._process.join(timeout=10)
+            if self._process.is_alive():
+                _log.error("the trial log writer did not stop; terminating it")
+                self._process.terminate()
+
+    def __enter__(self) -> "LogWorker":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.shutdown()
+
+
+class QueuedTrialLog:
+    """A trial log whose calls are queued to a :class:`LogWorker`; same methods as TrialLogWriter."""
+
+    def __init__(self, worker: LogWorker, path: Path, batch: list[tuple[str, tuple[Any, ...]]]) -> None:
+        self.path = path
+        self._worker = worker
+        self._batch = batch
+        self._closed = False
+
+    def _call(self, name: str, args: tuple[Any, ...]) -> None:
+        batch = self._batch
+        batch.append((name, args))
+        if len(batch) >= BATCH_CALLS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._batch:
+            batch, self._batch = self._batch, []
+            self._worker.send(batch)
+
+    def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float], slip: bool) -> None:
+        """See TrialLogWriter.tactile."""
+        self._call("tactile", (log_t_s, device_t_s, finger_forces_n, slip))
+
+    def gripper_state(self, t_s: float, gap_mm: float, commanded_gap_mm: float) -> None:
+        """See TrialLogWriter.gripper_state."""
+        self._call("gripper_state", (t_s, gap_mm, commanded_gap_mm))
+
+    def gripper_command(self, t_s: float, gap_mm: float) -> None:
+        """See TrialLogWriter.gripper_command."""
+        self._call("gripper_command", (t_s, gap_mm))
+
+    def arm_state(self, t_s: float, height_mm: float) -> None:
+        """See TrialLogWriter.arm_state."""
+        self._call("arm_state", (t_s, height_mm))
+
+    def arm_command(self, t_s: float, target_height_mm: float, speed_mm_s: float) -> None:
+        """See TrialLogWriter.arm_command."""
+        self._call("arm_command", (t_s, target_height_mm, speed_mm_s))
+
+    def arm_stop(self, t_s: float) -> None:
+        """See TrialLogWriter.arm_stop."""
+        self._call("arm_stop", (t_s,))
+
+    def pregrasp_image(self, t_s: float, rgb: np.ndarray) -> None:
+        """See TrialLogWriter.pregrasp_image."""
+        self._call("pregrasp_image", (t_s, rgb))
+        self._flush()
+
+    def event(self, t_s: float, kind: str, text: str, **fields: Any) -> None:
+        """See TrialLogWriter.event."""
+        self._call("event", (t_s, kind, text, fields))
+
+    def close(self) -> None:
+        """Finish the log and wait until the file is complete on disk. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._call(_CLOSE, ())
+        self._flush()
+        self._worker.wait_closed(self.path)
+
+    def __enter__(self) -> "QueuedTrialLog":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
