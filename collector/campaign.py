@@ -18,6 +18,7 @@ import cv2
 
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.protocol import Outcome, TrialMachine
+from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
@@ -122,21 +123,30 @@ def run_campaign(
     epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
     interrupted = False
     rig_record = rig.describe()
-    with pool.begin_session(obj.id) as session, LogWorker() as log_worker:
-        for index in range(1, params.trials + 1):
-            if on_trial_start is not None:
-                on_trial_start(index)
-            summary = _run_one_trial(
-                rig, physical, obj, params, session, log_worker, index, seed, epoch_ns, rig_record, on_step
-            )
-            result.trials.append(summary)
-            if on_trial_end is not None:
-                on_trial_end(index, summary)
-            if summary.status == Outcome.ABORTED.value:
-                interrupted = True
-                break
-            if summary.status != Outcome.MEASURED.value:
-                break
+    with pool.begin_session(obj.id) as session, LogWorker() as log_worker, OperatorInterrupt() as interrupt:
+        try:
+            for index in range(1, params.trials + 1):
+                if interrupt.requested:
+                    interrupted = True
+                    break
+                if on_trial_start is not None:
+                    on_trial_start(index)
+                summary = _run_one_trial(
+                    rig, physical, obj, params, session, log_worker, index, seed, epoch_ns, rig_record, on_step,
+                    interrupt,
+                )
+                result.trials.append(summary)
+                if on_trial_end is not None:
+                    on_trial_end(index, summary)
+                if summary.status == Outcome.ABORTED.value:
+                    interrupted = True
+                    break
+                if summary.status != Outcome.MEASURED.value:
+                    break
+        except KeyboardInterrupt:
+            # A second Ctrl-C, or one from code run in the loop: keep what was measured so far.
+            _log.warning("interrupted between trials; recording the %d finished trials", len(result.trials))
+            interrupted = True
         _conclude(result, params, interrupted)
         record: dict[str, Any] = {
             "object": obj.to_dict(),
@@ -169,6 +179,7 @@ def _run_one_trial(
     epoch_ns: int,
     rig_record: dict[str, Any],
     on_step: StepCallback | None,
+    interrupt: OperatorInterrupt,
 ) -> TrialSummary:
     wall_start_s = time.perf_counter()
     rig.prepare_trial(physical)
@@ -186,7 +197,7 @@ def _run_one_trial(
         "trial": {"index": index, "seed": seed},
     }
     with log_worker.open(log_path, epoch_ns, metadata) as log:
-        run = TrialRunner(rig, log, on_step=on_step).run(machine)
+        run = TrialRunner(rig, log, on_step=on_step, interrupt=interrupt).run(machine)
     image_rel: str | None = None
     if run.image is not None:
         image_path = session.image_path(index)

@@ -29,6 +29,8 @@ _log = logging.getLogger(__name__)
 # Calls per batch sent to the worker: large enough that pickling is a fraction of a microsecond a call.
 BATCH_CALLS = 256
 _OPEN, _CLOSE = "_open", "_close"
+# Finishing a log (the last chunk, the summary) takes milliseconds; this long means the worker is stuck.
+CLOSE_TIMEOUT_S = 60.0
 
 
 def _serve(conn: Connection) -> None:
@@ -99,6 +101,8 @@ class LogWorker:
     def wait_closed(self, path: Path) -> None:
         """Wait until the worker has finished the log at path; raises PoolError if writing it failed."""
         try:
+            if not self._conn.poll(CLOSE_TIMEOUT_S):
+                raise PoolError(f"{path}: the trial log writer did not finish it within {CLOSE_TIMEOUT_S:g} s")
             failure = self._conn.recv()
         except (EOFError, OSError) as error:
             raise PoolError(f"{path}: the trial log writer process stopped before finishing it ({error})") from None

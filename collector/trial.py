@@ -2,7 +2,7 @@
 
 This is the only place where the protocol meets the devices. Device errors become fault observations, so the state
 machine decides how to leave; Ctrl-C becomes an abort request, so the arm is lowered and the gripper opened before the
-trial ends. A second Ctrl-C stops the arm and opens the gripper at once.
+trial ends (see forcepool.collector.interrupts). A second Ctrl-C stops the arm and opens the gripper at once.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.protocol import (
     CaptureImage,
     Command,
@@ -60,8 +61,16 @@ StepCallback = Callable[[Observation, TrialMachine], None]
 class TrialRunner:
     """Drives one trial on a rig. on_step, when given, is called every display_every steps (for a live display)."""
 
-    def __init__(self, rig: Rig, log: TrialLog, on_step: StepCallback | None = None, display_every: int = 25) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        log: TrialLog,
+        on_step: StepCallback | None = None,
+        display_every: int = 25,
+        interrupt: OperatorInterrupt | None = None,
+    ) -> None:
         self.rig = rig
+        self.interrupt = interrupt
         self.log = log
         self.on_step = on_step
         self.display_every = max(1, display_every)
@@ -75,10 +84,13 @@ class TrialRunner:
         self._machine = machine
         clock = self.rig.clock
         state_every = max(1, round(STATE_LOG_PERIOD_S / clock.period_s))
-        interrupts = 0
         step_index = 0
+        abort_requested = False
         while not machine.done:
             try:
+                if self.interrupt is not None and self.interrupt.requested and not abort_requested:
+                    abort_requested = True
+                    machine.request_abort("interrupted by the operator (Ctrl-C)")
                 clock.tick()
                 obs = self._observe()
                 self.log.tactile(clock.now_s(), obs.t_s, obs.finger_forces_n, obs.slip)
@@ -93,12 +105,12 @@ class TrialRunner:
                     self.on_step(obs, machine)
                 step_index += 1
             except KeyboardInterrupt:
-                interrupts += 1
-                if interrupts > 1:
-                    _log.warning("second interrupt: stopping the arm and opening the gripper now")
+                if abort_requested:
+                    _log.warning("interrupted again: stopping the arm and opening the gripper now")
                     self._emergency_release()
                     raise
                 _log.warning("interrupted: stopping the lift, lowering and opening before exit")
+                abort_requested = True
                 machine.request_abort("interrupted by the operator (Ctrl-C)")
         return TrialRun(machine.result, self.image)
 

@@ -1,0 +1,155 @@
+"""Campaigns on the real simulation: F*, the pool, the logs, interrupts and device faults."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.params import ProtocolParams
+from forcepool.collector.protocol import Observation, State, TrialMachine
+from forcepool.datasets.catalog import load_catalog
+from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.trial_log import read_trial_log
+from forcepool.drivers.registry import open_rig
+from forcepool.protocols.errors import DeviceFaultError
+
+
+
+@pytest.fixture
+def mustard():
+    return load_catalog().get("mustard")
+
+
+def test_a_campaign_records_every_trial_and_its_log(tmp_path: Path, mustard) -> None:
+    pool = Pool(tmp_path / "pool")
+    with open_rig("sim", seed=3) as rig:
+        result = run_campaign(rig, mustard, ProtocolParams(trials=2), pool, seed=3)
+    assert result.status == CampaignStatus.MEASURED
+    [session] = pool.sessions("mustard")
+    assert session.dir == result.session_dir
+    assert session.record["protocol"]["version"] == "1"
+    assert session.record["rig"]["name"] == "sim"
+    assert session.record["seed"] == 3
+    assert session.record["object"]["mass_g"] == mustard.mass_g
+    for trial in session.trials:
+        log = read_trial_log(trial.log_path)
+        assert log.complete
+        assert log.metadata["trial"]["index"] == trial.index
+        assert log.metadata["object"]["id"] == "mustard"
+        assert log.pregrasp_image is not None and log.pregrasp_image.shape == (480, 640, 3)
+        states = [e["state_to"] for e in log.events if e["kind"] == "transition"]
+        assert states == [s.value for s in State]
+        slips = [e for e in log.events if e["kind"] == "slip"]
+        assert len(slips) == trial.slip_events
+        # The log's force at the end of the hold is the trial's force.
+        hold = log.tactile[log.tactile["t_s"] <= next(e["t_s"] for e in log.events if e["kind"] == "outcome")]
+        assert hold["grasp_force_n"].iloc[-50:].mean() == pytest.approx(trial.force_n, abs=0.1)
+        assert trial.image_path is not None and trial.image_path.is_file()
+    table = load_pool_table(tmp_path / "pool")
+    assert list(table["id"]) == ["mustard"]
+    assert table.iloc[0]["f_star_n"] == result.f_star_n
+
+
+def test_same_seed_same_result_and_remeasuring_adds_a_session(tmp_path: Path, mustard) -> None:
+    pool = Pool(tmp_path / "pool")
+    forces = []
+    for _ in range(2):
+        with open_rig("sim", seed=11) as rig:
+            forces.append(run_campaign(rig, mustard, ProtocolParams(trials=1), pool, seed=11).trial_forces_n)
+    assert forces[0] == forces[1]
+    assert len(pool.sessions("mustard")) == 2
+    assert load_pool_table(tmp_path / "pool").iloc[0]["n_sessions"] == 2
+
+
+def test_ctrl_c_during_a_lift_lowers_opens_and_records_the_session(tmp_path: Path, mustard) -> None:
+    pool = Pool(tmp_path / "pool")
+    seen: dict[str, float] = {}
+
+    def interrupt_mid_lift(obs: Observation, machine: TrialMachine) -> None:
+        if machine.state is State.LIFTING and obs.height_mm > 20 and "at_mm" not in seen:
+            seen["at_mm"] = obs.height_mm
+            raise KeyboardInterrupt
+
+    with open_rig("sim", seed=0) as rig:
+        with pytest.raises(KeyboardInterrupt):
+            run_campaign(rig, mustard, ProtocolParams(), pool, seed=0, on_step=interrupt_mid_lift)
+        assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.5)
+        assert rig.gripper.read_gap_mm() == pytest.approx(rig.gripper.open_gap_mm, abs=1.0)
+    [session] = pool.sessions("mustard")
+    assert session.status == "aborted"
+    assert [t.status for t in session.trials] == ["aborted"]
+    events = read_trial_log(session.trials[0].log_path).events
+    assert [e["state_to"] for e in events if e["kind"] == "transition"][-3:] == ["lowering", "releasing", "done"]
+
+
+def test_a_device_fault_ends_the_trial_safely_and_is_recorded(tmp_path: Path, mustard) -> None:
+    pool = Pool(tmp_path / "pool")
+    with open_rig("sim", seed=0) as rig:
+        real_read = rig.tactile.read
+        calls = {"n": 0}
+
+        def failing_read():
+            calls["n"] += 1
+            if calls["n"] == 3000:  # mid-lift
+                raise DeviceFaultError("tactile board reports overload", bits=["overload"])
+            return real_read()
+
+        rig.tactile.read = failing_read  # a fault injected at the device boundary
+        result = run_campaign(rig, mustard, ProtocolParams(), pool, seed=0)
+        assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.5)
+    assert result.status == CampaignStatus.NEEDS_TELEOP
+    assert [t.status for t in result.trials] == ["device_fault"]
+    assert "overload" in result.failure_reason
+    assert pool.sessions("mustard")[0].record["failure_reason"] == result.failure_reason
+
+
+def test_sigint_to_collect_run_exits_130_with_the_session_recorded(tmp_path: Path) -> None:
+    collect = str(Path(sys.executable).with_name("collect"))
+    proc = subprocess.Popen(
+        [collect, "run", "--object", "mustard", "--json"], cwd=tmp_path,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    staging = tmp_path / "pool" / ".staging"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (staging.is_dir() and any(staging.iterdir())):
+        time.sleep(0.02)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    [session] = Pool(tmp_path / "pool").sessions("mustard")
+    assert session.status == "aborted"
+    assert not any((tmp_path / "pool" / ".staging").iterdir())
+
+
+def test_a_second_ctrl_c_stops_the_arm_at_once(tmp_path: Path, mustard) -> None:
+    pool = Pool(tmp_path / "pool")
+    interrupts = {"n": 0, "at_mm": 0.0}
+
+    def interrupt_twice(obs: Observation, machine: TrialMachine) -> None:
+        if machine.state is State.LIFTING and obs.height_mm > 20 and interrupts["n"] == 0:
+            interrupts["n"] = 1
+            raise KeyboardInterrupt
+        if machine.state is State.LOWERING and interrupts["n"] == 1:
+            interrupts["n"] = 2
+            interrupts["at_mm"] = obs.height_mm
+            raise KeyboardInterrupt
+
+    with open_rig("sim", seed=0) as rig:
+        with pytest.raises(KeyboardInterrupt):
+            run_campaign(rig, mustard, ProtocolParams(), pool, seed=0, on_step=interrupt_twice)
+        assert interrupts["n"] == 2
+        for _ in range(1000):
+            rig.clock.tick()
+        # Stopped where it was, not lowered further; the gripper is opening.
+        assert rig.arm.read_height_mm() == pytest.approx(interrupts["at_mm"], abs=2.0)
+        assert rig.gripper.read_gap_mm() > 90.0
+    [session] = pool.sessions("mustard")
+    assert session.status == "aborted"
