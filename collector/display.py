@@ -65,7 +65,7 @@ class CampaignDisplay:
         force = f"{summary.force_n:.3f} N" if summary.force_n is not None else "-"
         line = (
             f"trial {index}/{self.trials}: {summary.status}  force {force}  slips {summary.slip_events}  "
-            f"{summary.protocol_time_s:.1f} s simulated/protocol time"
+            f"{summary.protocol_time_s:.1f} s protocol time"
         )
         if summary.reason:
             line += f"  ({summary.reason})"
