@@ -153,3 +153,28 @@ def test_a_second_ctrl_c_stops_the_arm_at_once(tmp_path: Path, mustard) -> None:
         assert rig.gripper.read_gap_mm() > 90.0
     [session] = pool.sessions("mustard")
     assert session.status == "aborted"
+
+
+def test_start_force_is_not_overshot_on_the_simulation(tmp_path: Path, mustard) -> None:
+    with open_rig("sim", seed=5) as rig:
+        result = run_campaign(rig, mustard, ProtocolParams(trials=1), Pool(tmp_path / "pool"), seed=5)
+    log = read_trial_log(result.session_dir / result.trials[0].log)
+    start_t = next(e["t_s"] for e in log.events if e["kind"] == "start_force")
+    first_tighten_t = next(e["t_s"] for e in log.events if e["kind"] == "tighten")
+    grasp = log.tactile[(log.tactile["t_s"] >= start_t) & (log.tactile["t_s"] < first_tighten_t)]["grasp_force_n"]
+    assert len(grasp) > 0
+    assert grasp.max() <= 0.25 + 0.1
+
+
+def test_a_short_object_slides_out_and_is_recorded_as_dropped(tmp_path: Path) -> None:
+    from forcepool.datasets.catalog import CatalogObject
+
+    puck = CatalogObject(
+        id="puck", name="heavy puck", category="cylinder", mass_g=450.0, shape="box",
+        size_mm=(60.0, 60.0, 15.0), friction=0.5,
+    )
+    with open_rig("sim", seed=0) as rig:
+        result = run_campaign(rig, puck, ProtocolParams(), Pool(tmp_path / "pool"), seed=0)
+    assert result.status == CampaignStatus.NEEDS_TELEOP
+    assert [t.status for t in result.trials] == ["dropped"]
+    assert "lost" in result.failure_reason
