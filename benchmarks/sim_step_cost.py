@@ -40,9 +40,9 @@ class _TimedPybullet:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._pb, name)
 
-    def stepSimulation(self, **kwargs: Any) -> Any:  # noqa: N802 - pybullet's name
+    def stepSimulation(self, *args: Any, **kwargs: Any) -> Any:  # noqa: N802 - pybullet's name
         start_s = time.perf_counter()
-        result = self._pb.stepSimulation(**kwargs)
+        result = self._pb.stepSimulation(*args, **kwargs)
         self.step_s += time.perf_counter() - start_s
         return result
 

@@ -2,6 +2,11 @@
 
 Each backend turns the interface's millimetres, newtons and seconds into calls on the world; the world owns the
 actuator state and caches its per-step readings, so reading every device every step costs little.
+
+A shut-down rig is a DeviceError: commands, zeroing and captures check, and every control step goes through
+``SimClock.tick``, which raises. The per-step readings do not check: the gap, the height, the time and a tactile
+sample already taken are values cached by the last step, and a tactile sample not taken yet needs PyBullet, which
+raises the DeviceError.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import numpy as np
 
 from forcepool.drivers.interfaces import Arm, Camera, Clock, DeviceInfo, Gripper, TactileReading, TactileSensor
 from forcepool.protocols.errors import ConfigurationError, DeviceError
-from forcepool.sim.world import SimWorld
+from forcepool.sim.world import _SHUT_DOWN, SimWorld
 
 _BACKEND = "sim"
 _NOISE_BLOCK_STEPS = 4096
@@ -20,7 +25,7 @@ _NOISE_BLOCK_STEPS = 4096
 
 def _check_open(world: SimWorld) -> None:
     if not world.connected:
-        raise DeviceError("the simulated rig has been shut down")
+        raise DeviceError(_SHUT_DOWN)
 
 
 class SimGripper(Gripper):
@@ -75,7 +80,7 @@ class SimGripper(Gripper):
 
     def read_gap_mm(self) -> float:
         """The measured distance between the pad faces now, in mm."""
-        return self._world.gap_mm()
+        return self._world.measured_gap_mm
 
 
 class SimTactile(TactileSensor):
@@ -93,9 +98,12 @@ class SimTactile(TactileSensor):
         self._world = world
         self._rng = np.random.default_rng(seed)
         self._noise_sigma_n = world.settings.force_noise_n
+        # The noise of one block of steps, drawn at once, as (left, right) Python float pairs: indexing a list is
+        # much cheaper per step than indexing a numpy array and converting its items.
         self._noise_block = -1
-        self._noise = np.zeros((_NOISE_BLOCK_STEPS, 2))
-        self._baseline = (0.0, 0.0)
+        self._noise: list[list[float]] = []
+        self._baseline_left = 0.0
+        self._baseline_right = 0.0
         self._last_contact_step = -(10**9)
         self._window_steps = world.settings.slip_window_steps
         self._threshold_mm_s = world.settings.slip_speed_threshold_mm_s
@@ -117,40 +125,45 @@ class SimTactile(TactileSensor):
         )
 
     def _noise_at(self, step: int) -> tuple[float, float]:
+        """The noise of ``step``, drawing the blocks up to its block from the generator, in order."""
         block, index = divmod(step, _NOISE_BLOCK_STEPS)
         while self._noise_block < block:
-            self._noise = self._rng.normal(0.0, 1.0, size=(_NOISE_BLOCK_STEPS, 2)) * self._noise_sigma_n
+            draw = self._rng.normal(0.0, 1.0, size=(_NOISE_BLOCK_STEPS, 2)) * self._noise_sigma_n
+            self._noise = draw.tolist()
             self._noise_block += 1
         if block < self._noise_block:  # the clock never goes back; keep the contract simple if it did
             return (0.0, 0.0)
-        row = self._noise[index]
-        return (float(row[0]), float(row[1]))
+        left, right = self._noise[index]
+        return (left, right)
 
     def zero(self) -> None:
         """Take the current noise-free contact forces as the no-load baseline."""
         _check_open(self._world)
-        self._baseline = self._world.pad_forces_n()
+        self._baseline_left, self._baseline_right = self._world.pad_forces_n()
         self._cache_step = -1
 
     def read(self) -> TactileReading:
         """The sample of the current physics step (forces in N, slip flag, sim time in s)."""
         world = self._world
         step = world.step_count
-        if step == self._cache_step and self._cache is not None:
-            return self._cache
-        _check_open(world)
-        raw_left, raw_right = world.pad_forces_n()
+        if step == self._cache_step:
+            return self._cache  # type: ignore[return-value]  # set whenever _cache_step is
+        raw_left, raw_right = world.pad_forces_n()  # DeviceError if the rig is shut down
         if raw_left > 0.0 or raw_right > 0.0:
             self._last_contact_step = step
-        noise_left, noise_right = self._noise_at(step)
+        block, index = divmod(step, _NOISE_BLOCK_STEPS)
+        if block == self._noise_block:
+            noise_left, noise_right = self._noise[index]
+        else:
+            noise_left, noise_right = self._noise_at(step)
         slip = (
             step - self._last_contact_step <= self._window_steps
             and world.relative_speed_mm_s() > self._threshold_mm_s
         )
         reading = TactileReading(
-            finger_forces_n=(raw_left - self._baseline[0] + noise_left, raw_right - self._baseline[1] + noise_right),
-            slip=slip,
-            t_s=world.time_s,
+            (raw_left - self._baseline_left + noise_left, raw_right - self._baseline_right + noise_right),
+            slip,
+            world.time_s,
         )
         self._cache_step = step
         self._cache = reading
@@ -188,7 +201,7 @@ class SimArm(Arm):
 
     def read_height_mm(self) -> float:
         """The measured carriage height now, in mm above the grasp pose."""
-        return self._world.carriage_height_mm()
+        return self._world.measured_height_mm
 
 
 class SimCamera(Camera):
@@ -236,6 +249,5 @@ class SimClock(Clock):
         return self._world.time_s
 
     def tick(self) -> None:
-        """Advance the simulation by one step."""
-        _check_open(self._world)
+        """Advance the simulation by one step (a DeviceError once the rig is shut down)."""
         self._world.step()

@@ -22,7 +22,7 @@ import numpy as np
 from forcepool.sim._pybullet import pb
 
 from forcepool.drivers.interfaces import PhysicalObject
-from forcepool.protocols.errors import ConfigurationError
+from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.sim.settings import SimSettings
 
 _MM = 1e-3
@@ -34,9 +34,11 @@ _PAD_RGBA = (0.15, 0.15, 0.18, 1.0)
 CARRIAGE_JOINT = 0
 LEFT_PAD_JOINT = 1
 RIGHT_PAD_JOINT = 2
-_ALL_JOINTS = [CARRIAGE_JOINT, LEFT_PAD_JOINT, RIGHT_PAD_JOINT]
-_PAD_JOINTS = [LEFT_PAD_JOINT, RIGHT_PAD_JOINT]
+_ALL_JOINTS = (CARRIAGE_JOINT, LEFT_PAD_JOINT, RIGHT_PAD_JOINT)
+_PAD_JOINTS = (LEFT_PAD_JOINT, RIGHT_PAD_JOINT)
+_ANY_LINK = -2  # getContactPoints' "no link filter"
 _ARM_DEADBAND_M = 2e-6
+_SHUT_DOWN = "the simulated rig has been shut down"
 
 
 class SimWorld:
@@ -44,7 +46,12 @@ class SimWorld:
 
     The world owns the actuator state (the pad spring targets ramping toward the commanded gap, the carriage's
     motion profile) so that the device backends are thin views onto it. Readings are cached per step: the joint
-    states and the object's velocity are read once after each step, the contact forces at most once per step.
+    states and the object's velocity are read once after each step (and :attr:`time_s`, :attr:`measured_gap_mm`
+    and :attr:`measured_height_mm` are plain floats set from them), the contact forces at most once per step.
+
+    :meth:`step` and the readings run at every control step, so they are written for speed: one PyBullet query per
+    quantity (a single contact query for both pads), positional arguments where PyBullet takes them, and the
+    per-step values kept as plain float attributes rather than recomputed behind properties.
     """
 
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
@@ -73,6 +80,9 @@ class SimWorld:
         self._slip_n = settings.slip_window_steps
         self._max_gap_move_mm = settings.gripper_speed_mm_s * settings.time_step_s
         self._arm_max_force_n = settings.arm_max_force_n
+        self._arm_accel_m_s2 = settings.arm_accel_mm_s2 * _MM
+        self._arm_gain_per_s = settings.arm_position_gain_per_s
+        self._pad_thickness_mm = settings.pad_thickness_mm
         self._shape_cache: dict[tuple[str, tuple[float, ...]], int] = {}
 
         self.table_id = self._build_table()
@@ -81,6 +91,7 @@ class SimWorld:
         self.object: PhysicalObject | None = None
         self.grasp_height_mm = 0.0
         self.step_count = 0
+        self.time_s = 0.0  # simulated seconds since the world was built: steps times the time step
         self._reset_actuators()
 
     # ----------------------------------------------------------------------------------------------- building
@@ -233,6 +244,7 @@ class SimWorld:
                                  force=s.arm_max_force_n, physicsClientId=c)
         self._gap_goal_mm = s.open_gap_mm
         self._gap_target_mm = s.open_gap_mm
+        self._q_right_cmd_m = self._pad_q_cmd_m(s.open_gap_mm)
         self._arm_goal_m: float | None = None
         self._arm_speed_m_s = 0.0
         self._arm_ref_m = 0.0
@@ -241,12 +253,17 @@ class SimWorld:
         self._rel_speeds = [0.0] * self._slip_n
         self._rel_index = 0
         self._contacts_step = -1
+        self._pad_forces = (0.0, 0.0)
         self._refresh()
 
     # ----------------------------------------------------------------------------------------------- actuators
     def _pad_q_for_gap(self, gap_mm: float) -> tuple[float, float]:
         half = gap_mm * _MM / 2.0 + self.settings.pad_thickness_mm * _MM / 2.0
         return -half, half
+
+    def _pad_q_cmd_m(self, target_gap_mm: float) -> float:
+        """The right pad's spring anchor for a target gap (the left one's is its negative)."""
+        return target_gap_mm * 0.5e-3 + self._half_thickness_m
 
     def command_gap_mm(self, gap_mm: float) -> None:
         """Set the gap the pad spring targets ramp toward at ``gripper_speed_mm_s`` (clamped to the gripper range)."""
@@ -273,7 +290,7 @@ class SimWorld:
     def stop_carriage(self) -> None:
         """Stop the carriage now and hold the height it has reached."""
         self._arm_goal_m = None
-        self._arm_ref_m = self._q[CARRIAGE_JOINT]
+        self._arm_ref_m = self._q_carriage
         self._arm_ref_vel_m_s = 0.0
         self._arm_cmd_vel_m_s = None  # force the hold command out on the next step
 
@@ -282,7 +299,7 @@ class SimWorld:
         dt = self._dt
         goal = self._arm_goal_m
         if goal is not None:
-            accel = self.settings.arm_accel_mm_s2 * _MM
+            accel = self._arm_accel_m_s2
             dist = goal - self._arm_ref_m
             wanted = math.copysign(min(self._arm_speed_m_s, math.sqrt(2.0 * accel * abs(dist))), dist)
             dv = accel * dt
@@ -296,57 +313,71 @@ class SimWorld:
             else:
                 self._arm_ref_m += step
                 self._arm_ref_vel_m_s = vel
-        error_m = self._arm_ref_m - self._q[CARRIAGE_JOINT]
+        error_m = self._arm_ref_m - self._q_carriage
         if abs(error_m) <= _ARM_DEADBAND_M:
             # The velocity motor tracks well; skipping sub-micrometre corrections keeps the command constant at
             # cruise speed and at rest, so it need not be re-sent every step.
             return self._arm_ref_vel_m_s
-        return self._arm_ref_vel_m_s + self.settings.arm_position_gain_per_s * error_m
+        return self._arm_ref_vel_m_s + self._arm_gain_per_s * error_m
 
     # ----------------------------------------------------------------------------------------------- stepping
     def step(self) -> None:
-        """Ramp the pad targets, apply the pad springs and the carriage command, and step the physics once."""
-        c, g = self._client, self.gripper_id
+        """Ramp the pad targets, apply the pad springs and the carriage command, and step the physics once.
+
+        Raises DeviceError once the world is closed: every control step comes through here, so this is where a
+        shut-down rig is caught (the per-step readings do not check again).
+        """
+        c = self._client
+        if c is None:
+            raise DeviceError(_SHUT_DOWN)
+        g = self.gripper_id
         # Pad spring targets move toward the commanded gap at the gripper's speed.
-        max_move = self._max_gap_move_mm
+        goal = self._gap_goal_mm
         target = self._gap_target_mm
-        diff = self._gap_goal_mm - target
-        if diff > max_move:
-            target += max_move
-        elif diff < -max_move:
-            target -= max_move
-        else:
-            target = self._gap_goal_mm
-        self._gap_target_mm = target
-        q_right_cmd = target * 0.5e-3 + self._half_thickness_m
+        if target != goal:
+            max_move = self._max_gap_move_mm
+            diff = goal - target
+            if diff > max_move:
+                target += max_move
+            elif diff < -max_move:
+                target -= max_move
+            else:
+                target = goal
+            self._gap_target_mm = target
+            self._q_right_cmd_m = self._pad_q_cmd_m(target)
+        q_right_cmd = self._q_right_cmd_m
         k, damp, cap = self._k, self._c, self._pad_force_cap_n
-        q, qd = self._q, self._qd
-        f_left = k * (-q_right_cmd - q[1]) - damp * qd[1]
-        f_right = k * (q_right_cmd - q[2]) - damp * qd[2]
+        f_left = k * (-q_right_cmd - self._q_left) - damp * self._qd_left
+        f_right = k * (q_right_cmd - self._q_right) - damp * self._qd_right
         f_left = cap if f_left > cap else (-cap if f_left < -cap else f_left)
         f_right = cap if f_right > cap else (-cap if f_right < -cap else f_right)
-        pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=[f_left, f_right],
+        # Bullet clears joint torques after every step, so the springs must be applied every step.
+        pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=(f_left, f_right),
                                      physicsClientId=c)
         if self._arm_goal_m is not None or self._arm_ref_vel_m_s != 0.0 or self._arm_cmd_vel_m_s != 0.0 \
-                or abs(self._arm_ref_m - q[0]) > _ARM_DEADBAND_M:
+                or abs(self._arm_ref_m - self._q_carriage) > _ARM_DEADBAND_M:
             vel_cmd = self._advance_arm_reference()
             if vel_cmd != self._arm_cmd_vel_m_s:
                 pb.setJointMotorControl2(g, CARRIAGE_JOINT, pb.VELOCITY_CONTROL, targetVelocity=vel_cmd,
                                          force=self._arm_max_force_n, physicsClientId=c)
                 self._arm_cmd_vel_m_s = vel_cmd
-        pb.stepSimulation(physicsClientId=c)
+        pb.stepSimulation(c)
         self.step_count += 1
+        self.time_s = self.step_count * self._dt
         self._refresh()
 
     def _refresh(self) -> None:
         """Read the joint states and the object's velocity once; note the relative vertical speed for slip."""
         c = self._client
-        s0, s1, s2 = pb.getJointStates(self.gripper_id, _ALL_JOINTS, physicsClientId=c)
-        self._q = (s0[0], s1[0], s2[0])
-        self._qd = (s0[1], s1[1], s2[1])
+        carriage, left, right = pb.getJointStates(self.gripper_id, _ALL_JOINTS, c)
+        self._q_carriage, carriage_vel = carriage[0], carriage[1]
+        self._q_left, self._qd_left = left[0], left[1]
+        self._q_right, self._qd_right = right[0], right[1]
+        self.measured_gap_mm = (self._q_right - self._q_left) * 1e3 - self._pad_thickness_mm
+        self.measured_height_mm = self._q_carriage * 1e3
         if self.object_id is not None:
-            vz = pb.getBaseVelocity(self.object_id, physicsClientId=c)[0][2]
-            rel = abs(vz - s0[1]) * 1e3
+            vz = pb.getBaseVelocity(self.object_id, c)[0][2]
+            rel = abs(vz - carriage_vel) * 1e3
         else:
             rel = 0.0
         i = self._rel_index
@@ -354,31 +385,38 @@ class SimWorld:
         self._rel_index = i + 1 if i + 1 < self._slip_n else 0
 
     # ----------------------------------------------------------------------------------------------- readings
-    @property
-    def time_s(self) -> float:
-        """Simulated seconds since the world was built: steps times the time step."""
-        return self.step_count * self._dt
-
     def gap_mm(self) -> float:
-        """The measured distance between the pad faces now."""
-        q = self._q
-        return (q[RIGHT_PAD_JOINT] - q[LEFT_PAD_JOINT]) * 1e3 - self.settings.pad_thickness_mm
+        """The measured distance between the pad faces now (also :attr:`measured_gap_mm`)."""
+        return self.measured_gap_mm
 
     def carriage_height_mm(self) -> float:
-        """The measured carriage height now, relative to the grasp pose."""
-        return self._q[CARRIAGE_JOINT] * 1e3
+        """The measured carriage height now, relative to the grasp pose (also :attr:`measured_height_mm`)."""
+        return self.measured_height_mm
 
     def pad_forces_n(self) -> tuple[float, float]:
-        """The contact normal force between each pad (left, right) and the object, noise-free, cached per step."""
-        if self._contacts_step != self.step_count:
-            self._contacts_step = self.step_count
+        """The contact normal force between each pad (left, right) and the object, noise-free, cached per step.
+
+        Raises DeviceError when the world is closed and this step's forces were not read yet.
+        """
+        step = self.step_count
+        if self._contacts_step != step:
+            if self._client is None:
+                raise DeviceError(_SHUT_DOWN)
             if self.object_id is None:
                 self._pad_forces = (0.0, 0.0)
             else:
-                c, g, o = self._client, self.gripper_id, self.object_id
-                left = pb.getContactPoints(g, o, LEFT_PAD_JOINT, -1, physicsClientId=c)
-                right = pb.getContactPoints(g, o, RIGHT_PAD_JOINT, -1, physicsClientId=c)
-                self._pad_forces = (sum(pt[9] for pt in left), sum(pt[9] for pt in right))
+                # One query for both pads, split by the pad's link; index 3 is the gripper's link, 9 the normal
+                # force. The points come in the same order as with a per-link query and are added in that order,
+                # so the sums are bit-identical to summing each pad's own query.
+                left = right = 0.0
+                for point in pb.getContactPoints(self.gripper_id, self.object_id, _ANY_LINK, _ANY_LINK,
+                                                 self._client):
+                    if point[3] == LEFT_PAD_JOINT:
+                        left += point[9]
+                    else:
+                        right += point[9]
+                self._pad_forces = (left, right)
+            self._contacts_step = step
         return self._pad_forces
 
     def relative_speed_mm_s(self) -> float:
@@ -410,6 +448,13 @@ class SimWorld:
         return np.ascontiguousarray(image[:, :, :3])
 
     # ----------------------------------------------------------------------------------------------- teardown
+    @property
+    def client_id(self) -> int:
+        """The PyBullet physics client id, for tools that talk to the world directly (benchmarks, debugging)."""
+        if self._client is None:
+            raise ConfigurationError("the simulated world is closed")
+        return self._client
+
     @property
     def connected(self) -> bool:
         """Whether the PyBullet client is still connected."""

@@ -93,3 +93,7 @@ def test_shutdown_is_safe_twice_and_devices_refuse_afterwards() -> None:
     rig.shutdown()
     with pytest.raises(DeviceError):
         rig.clock.tick()
+    with pytest.raises(DeviceError):
+        rig.tactile.read()
+    with pytest.raises(DeviceError):
+        rig.gripper.command_gap(50.0)
