@@ -14,7 +14,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import cv2
 
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.protocol import Outcome, TrialMachine
@@ -190,21 +189,16 @@ def _run_one_trial(
         object_width_mm=physical.grasp_width_mm,
     )
     log_path = session.log_path(index)
+    image_path = session.image_path(index)
     metadata = {
         "protocol": params.as_record(),
         "object": obj.to_dict(),
         "rig": rig_record,
         "trial": {"index": index, "seed": seed},
     }
-    with log_worker.open(log_path, epoch_ns, metadata) as log:
+    with log_worker.open(log_path, epoch_ns, metadata, image_path=image_path) as log:
         run = TrialRunner(rig, log, on_step=on_step, interrupt=interrupt).run(machine)
-    image_rel: str | None = None
-    if run.image is not None:
-        image_path = session.image_path(index)
-        if not cv2.imwrite(str(image_path), cv2.cvtColor(run.image, cv2.COLOR_RGB2BGR)):
-            _log.error("could not write the pre-grasp image %s", image_path)
-        else:
-            image_rel = image_path.relative_to(session.root).as_posix()
+    image_rel = image_path.relative_to(session.root).as_posix() if run.image is not None else None
     res = run.result
     return TrialSummary(
         index=index,

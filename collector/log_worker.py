@@ -3,18 +3,21 @@
 A 500 Hz loop has 2 ms a step. Writing MCAP in the loop costs about 10 us a message, and every 1 MB chunk is
 zstd-compressed inside one ``add_message`` call, a pause of several milliseconds. Here the loop only appends each
 call to a batch; full batches go down a pipe to a worker process that owns the
-:class:`~forcepool.datasets.trial_log.TrialLogWriter`. Closing a trial's log waits until the worker has finished the
+:class:`~forcepool.datasets.trial_log.TrialLogWriter` and also writes the pre-grasp image file. Closing a trial's log waits until the worker has finished the
 file, so a session is committed only with complete logs.
 
-The worker ignores Ctrl-C (the operator's interrupt is the control loop's to handle) and, if the control process
-dies, finishes the open file before it exits, so a log is never left unreadable.
+The worker runs in a session of its own, so Ctrl-C at the terminal reaches only the control loop, whose job it is to
+handle it; if the control process dies, the worker finishes the open file before it exits, so a log is never left
+unreadable.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import signal
+import socket
+import subprocess
+import sys
 from multiprocessing.connection import Connection
 from pathlib import Path
 from types import TracebackType
@@ -29,6 +32,7 @@ _log = logging.getLogger(__name__)
 # Calls per batch sent to the worker: large enough that pickling is a fraction of a microsecond a call.
 BATCH_CALLS = 256
 _OPEN, _CLOSE = "_open", "_close"
+SEND_BUFFER_BYTES = 4 << 20
 # Finishing a log (the last chunk, the summary) takes milliseconds; this long means the worker is stuck.
 CLOSE_TIMEOUT_S = 60.0
 
@@ -38,6 +42,7 @@ def _serve(conn: Connection) -> None:
     from forcepool.datasets.trial_log import TrialLogWriter
 
     writer: TrialLogWriter | None = None
+    image_path: Path | None = None
     failure: str | None = None
     while True:
         try:
@@ -50,7 +55,8 @@ def _serve(conn: Connection) -> None:
             try:
                 if name == _OPEN:
                     failure = None
-                    writer = TrialLogWriter(*args)
+                    log_path, epoch_ns, metadata, image_path = args
+                    writer = TrialLogWriter(log_path, epoch_ns, metadata)
                 elif name == _CLOSE:
                     if writer is not None:
                         writer.close()
@@ -60,6 +66,10 @@ def _serve(conn: Connection) -> None:
                     if name == "event":
                         t_s, kind, text, fields = args
                         writer.event(t_s, kind, text, **fields)
+                    elif name == "pregrasp_image":
+                        png = writer.pregrasp_image(*args)
+                        if image_path is not None:
+                            image_path.write_bytes(png)
                     else:
                         getattr(writer, name)(*args)
             except Exception as error:  # noqa: BLE001 - reported to the control process at close
@@ -68,28 +78,49 @@ def _serve(conn: Connection) -> None:
 
 
 class LogWorker:
-    """One worker process for the trial logs of a campaign. A context manager; leaving it stops the worker."""
+    """One worker process for the trial logs of a campaign. A context manager; leaving it stops the worker.
+
+    The worker is a plain ``python -m forcepool.collector.log_worker`` child in a session of its own (so a terminal's
+    Ctrl-C reaches only the control process), talking over a socket pair; unlike a multiprocessing child it never
+    re-imports the caller's main script.
+    """
 
     def __init__(self) -> None:
-        context = multiprocessing.get_context("spawn")  # no fork of a process that holds a physics client
-        self._conn, child_conn = context.Pipe()
-        self._process = context.Process(target=_serve, args=(child_conn,), name="forcepool-log-writer", daemon=True)
-        # Started with SIGINT blocked, a mask the child inherits: Ctrl-C reaches only the control process.
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        parent_socket, child_socket = socket.socketpair()
         try:
-            self._process.start()
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", __name__, str(child_socket.fileno())],
+                pass_fds=(child_socket.fileno(),),
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        except OSError as error:
+            parent_socket.close()
+            raise PoolError(f"cannot start the trial log writer process: {error}") from None
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-        child_conn.close()
+            child_socket.close()
+        # Room for the first seconds of messages while the worker is still importing (the kernel caps the size).
+        parent_socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        self._conn = Connection(parent_socket.detach())
 
     @property
     def pid(self) -> int | None:
         """The worker's process id."""
         return self._process.pid
 
-    def open(self, path: Path, epoch_ns: int, metadata: Mapping[str, Mapping[str, Any]]) -> "QueuedTrialLog":
-        """Start a trial's log at path; see TrialLogWriter for epoch_ns and metadata."""
-        return QueuedTrialLog(self, Path(path), [(_OPEN, (Path(path), epoch_ns, dict(metadata)))])
+    def open(
+        self,
+        path: Path,
+        epoch_ns: int,
+        metadata: Mapping[str, Mapping[str, Any]],
+        image_path: Path | None = None,
+    ) -> "QueuedTrialLog":
+        """Start a trial's log at path (see TrialLogWriter for epoch_ns and metadata).
+
+        With image_path, the pre-grasp image is also kept there as a PNG file (the same bytes as in the log).
+        """
+        opening = (Path(path), epoch_ns, dict(metadata), Path(image_path) if image_path else None)
+        return QueuedTrialLog(self, Path(path), [(_OPEN, opening)])
 
     def send(self, batch: list[tuple[str, tuple[Any, ...]]]) -> None:
         """Hand a batch of calls to the worker."""
@@ -110,13 +141,15 @@ class LogWorker:
             raise PoolError(f"{path}: writing the trial log failed: {failure}")
 
     def shutdown(self) -> None:
-        """Stop the worker (safe to call twice)."""
-        if self._process.is_alive():
+        """Stop the worker (safe to call twice): it finishes any open log, then exits."""
+        if not self._conn.closed:
             self._conn.close()
-            self._process.join(timeout=10)
-            if self._process.is_alive():
-                _log.error("the trial log writer did not stop; terminating it")
-                self._process.terminate()
+        try:
+            self._process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            _log.error("the trial log writer did not stop; terminating it")
+            self._process.terminate()
+            self._process.wait()
 
     def __enter__(self) -> "LogWorker":
         return self
@@ -192,3 +225,8 @@ class QueuedTrialLog:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupt is for the control loop, even one sent here
+    _serve(Connection(int(sys.argv[1])))

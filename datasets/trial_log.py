@@ -48,7 +48,9 @@ if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table 
 
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
-__all__ = ["LOG_FORMAT_VERSION", "TOPICS", "JsonDecoderFactory", "TrialLog", "TrialLogWriter", "read_trial_log"]
+__all__ = [
+    "LOG_FORMAT_VERSION", "TOPICS", "JsonDecoderFactory", "TrialLog", "TrialLogWriter", "encode_png", "read_trial_log",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -128,6 +130,17 @@ def _metadata_strings(name: str, values: Mapping[str, Any]) -> tuple[dict[str, s
             raise ConfigurationError(f"trial log metadata {name}.{key}: cannot encode as JSON: {exc}") from None
         json_keys.append(str(key))
     return out, json_keys
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    """An (H, W, 3) uint8 RGB image as PNG bytes."""
+    image = np.asarray(rgb)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise ConfigurationError(f"an image must be an (H, W, 3) uint8 RGB array, got {image.dtype} {image.shape}")
+    ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise PoolError("PNG encoding of an image failed")
+    return png.tobytes()
 
 
 class TrialLogWriter:
@@ -240,21 +253,19 @@ class TrialLogWriter:
         self._json("/arm/command", t_s, {"t_s": t_s, "target_height_mm": None, "speed_mm_s": None,
                                          "stop": True})
 
-    def pregrasp_image(self, t_s: float, rgb: np.ndarray, frame_id: str = "wrist_camera") -> None:
-        """Log the pre-grasp image, an (H, W, 3) uint8 RGB array, as a PNG foxglove.CompressedImage."""
+    def pregrasp_image(self, t_s: float, rgb: np.ndarray, frame_id: str = "wrist_camera") -> bytes:
+        """Log the pre-grasp image, an (H, W, 3) uint8 RGB array, as a PNG foxglove.CompressedImage.
+
+        Returns the PNG, for a caller that also keeps the image as a file.
+        """
         if self._closed:
             raise PoolError(f"{self.path}: trial log is closed")
-        image = np.asarray(rgb)
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise ConfigurationError(f"pre-grasp image must be an (H, W, 3) uint8 RGB array, "
-                                     f"got {image.dtype} {image.shape}")
-        ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        if not ok:
-            raise PoolError(f"{self.path}: PNG encoding of the pre-grasp image failed")
+        png = encode_png(rgb)
         ns = self._ns(t_s)
-        message = CompressedImage(frame_id=frame_id, data=png.tobytes(), format="png")
+        message = CompressedImage(frame_id=frame_id, data=png, format="png")
         message.timestamp.FromNanoseconds(ns)
         self._add(self._channels["/camera/pregrasp"], ns, message.SerializeToString(), ns)
+        return png
 
     def event(self, t_s: float, kind: str, text: str, **fields: Any) -> None:
         """Log a protocol event on /protocol/events (JSON) and its text on /log (foxglove.Log).

@@ -10,6 +10,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -36,7 +37,8 @@ def test_worker_writes_a_complete_log_that_reads_back(tmp_path: Path) -> None:
     with LogWorker() as worker:
         for trial in (1, 2):
             path = tmp_path / f"trial-{trial}.mcap"
-            with worker.open(path, 1_000_000_000, METADATA) as log:
+            image_file = tmp_path / f"trial-{trial}.png"
+            with worker.open(path, 1_000_000_000, METADATA, image_path=image_file) as log:
                 log.pregrasp_image(0.0, image)
                 write_some(log, 3 * BATCH_CALLS + 11)
             back = read_trial_log(path)
@@ -44,19 +46,33 @@ def test_worker_writes_a_complete_log_that_reads_back(tmp_path: Path) -> None:
             assert len(back.tactile) == 3 * BATCH_CALLS + 11
             assert back.tactile["grasp_force_n"].iloc[10] == pytest.approx(0.3 + 10e-4)
             assert np.array_equal(back.pregrasp_image, image)
+            assert np.array_equal(cv2.cvtColor(cv2.imread(str(image_file)), cv2.COLOR_BGR2RGB), image)
             assert [e["kind"] for e in back.events] == ["transition"]
             assert back.metadata["object"] == {"id": "cube"}
 
 
-def test_worker_ignores_ctrl_c(tmp_path: Path) -> None:
-    with LogWorker() as worker:
-        path = tmp_path / "trial.mcap"
-        with worker.open(path, 0, METADATA) as log:
-            write_some(log, 100)
-            os.kill(worker.pid, signal.SIGINT)  # what a terminal's Ctrl-C sends to the whole process group
-            time.sleep(0.2)
-            write_some(log, 100)
-        assert len(read_trial_log(path).tactile) == 200
+def test_ctrl_c_at_the_terminal_does_not_reach_the_worker(tmp_path: Path) -> None:
+    path = tmp_path / "trial.mcap"
+    # A control process that gets Ctrl-C the way a terminal sends it: SIGINT to its whole process group.
+    script = textwrap.dedent(f"""
+        import os, signal, time
+        from forcepool.collector.log_worker import LogWorker
+        interrupted = []
+        signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
+        with LogWorker() as worker:
+            with worker.open({str(path)!r}, 0, {METADATA!r}) as log:
+                for i in range(100):
+                    log.tactile(i * 0.002, i * 0.002, (0.1, 0.2), False)
+                os.killpg(os.getpgrp(), signal.SIGINT)
+                time.sleep(0.5)
+                for i in range(100, 200):
+                    log.tactile(i * 0.002, i * 0.002, (0.1, 0.2), False)
+        assert interrupted
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], timeout=120, capture_output=True, text=True,
+                          start_new_session=True)
+    assert proc.returncode == 0, proc.stderr
+    assert len(read_trial_log(path).tactile) == 200
 
 
 def test_a_dead_worker_is_a_pool_error_not_a_hang(tmp_path: Path) -> None:
