@@ -147,6 +147,7 @@ class TrialMachine:
         self.open_gap_mm = open_gap_mm
         self.min_gap_mm = min_gap_mm
         self.object_width_mm = object_width_mm
+        self._timeouts_s = {state: params.timeout_s(state.value) for state in State}
         self.state: State | None = None
         self.events: list[Event] = []
         self._pending: list[Command] = []
@@ -218,7 +219,7 @@ class TrialMachine:
             self._fail(Outcome.DEVICE_FAULT, obs.device_fault, obs)
         elif self._abort_reason is not None and self._outcome is None:
             self._fail(Outcome.ABORTED, self._abort_reason, obs)
-        elif obs.t_s - self._t_state_s > self.params.timeout_s(self.state.value):
+        elif obs.t_s - self._t_state_s > self._timeouts_s[self.state]:
             self._on_timeout(obs)
         else:
             self._handlers[self.state](self, obs, dt_s)
@@ -418,7 +419,7 @@ class TrialMachine:
             self._enter(State.RELEASING, obs)
 
     def _on_timeout(self, obs: Observation) -> None:
-        reason = f"{self.state.value} took longer than {self.params.timeout_s(self.state.value):.1f} s"
+        reason = f"{self.state.value} took longer than {self._timeouts_s[self.state]:.1f} s"
         if self._outcome is None:
             self._fail(Outcome.TIMEOUT, reason, obs)
         else:
