@@ -54,7 +54,7 @@ app.add_typer(objects_app, name="objects")
 app.add_typer(pool_app, name="pool")
 
 _err = Console(stderr=True)
-_out = Console()
+_out = Console(soft_wrap=True)
 
 CatalogOption = typer.Option(
     None, "--catalog", help="A TOML catalog of your own objects, added to the built-in one (repeatable)."
@@ -213,7 +213,8 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
     if json_output:
         _print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
         return EXIT_OK
-    table = Table(title=f"pool {pool}: {len(table_df)} objects measured")
+    count = len(table_df)
+    table = Table(title=f"{count} object{'' if count == 1 else 's'} measured in {pool}/")
     for column in ("id", "category", "mass (g)", "F* (N)", "trial forces (N)", "source", "sessions"):
         table.add_column(column)
     for row in table_df.itertuples(index=False):
@@ -244,8 +245,9 @@ def pool_show(
             _out.print(f"  reason: {s.record['failure_reason']}", markup=False)
         for t in s.trials:
             force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
-            _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  log {t.log_path}", markup=False)
-        _out.print(f"  dir: {s.dir}", markup=False)
+            log = t.log_path.relative_to(s.dir)
+            _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
+        _out.print(f"  in {s.dir}", markup=False)
     return EXIT_OK
 
 
