@@ -29,11 +29,11 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 
 if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
     import pandas as pd
 
+from forcepool.datasets._json import json_default
 from forcepool.protocols.errors import PoolError
 
 __all__ = [
@@ -148,16 +148,6 @@ def validate_record(record: Mapping[str, Any], where: str = "session record") ->
         if trial["index"] in seen:
             raise PoolError(f"{trial_where}: duplicate trial index {trial['index']}")
         seen.add(trial["index"])
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
 def _fsync_path(path: Path, directory: bool = False) -> None:
@@ -342,7 +332,7 @@ class SessionBuilder:
             if trial["image"] is not None:
                 trial["image"] = self._relative(trial_where, "image", trial["image"])
         try:
-            text = json.dumps(out, indent=2, allow_nan=False, default=_json_default)
+            text = json.dumps(out, indent=2, allow_nan=False, default=json_default)
         except (TypeError, ValueError) as exc:
             raise PoolError(f"{where}: record cannot be stored as JSON: {exc}") from None
 

@@ -46,6 +46,7 @@ from zstandard import ZstdError
 if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
     import pandas as pd
 
+from forcepool.datasets._json import json_default
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -101,17 +102,7 @@ _TACTILE_FORMAT = '{"t_s":%r,"finger_forces_n":[%r,%r],"grasp_force_n":%r,"slip"
 _EVENT_LEVELS = {"fault": Log.ERROR, "error": Log.ERROR, "abort": Log.WARNING, "warning": Log.WARNING}
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
-
-
-_ENCODE_ANY = json.JSONEncoder(separators=(",", ":"), default=_json_default).encode
+_ENCODE_ANY = json.JSONEncoder(separators=(",", ":"), default=json_default).encode
 
 
 def _metadata_strings(name: str, values: Mapping[str, Any]) -> tuple[dict[str, str], list[str]]:

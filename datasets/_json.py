@@ -1,0 +1,19 @@
+"""JSON encoding of the values records and logs carry beyond plain Python (numpy scalars and arrays, paths)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def json_default(value: Any) -> Any:
+    """``default=`` for json.dumps: numpy scalars and arrays as numbers and lists, paths as strings."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
