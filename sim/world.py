@@ -66,6 +66,7 @@ class SimWorld:
         pb.setPhysicsEngineParameter(
             fixedTimeStep=settings.time_step_s,
             numSolverIterations=settings.solver_iterations,
+            solverResidualThreshold=settings.solver_residual_threshold,
             numSubSteps=0,
             deterministicOverlappingPairs=1,
             physicsClientId=c,
