@@ -89,7 +89,7 @@ def main() -> None:
         world_module.pb = timed  # type: ignore[assignment]
         try:
             with open_sim_rig(seed=0) as rig:
-                contact_window(rig, on_start=lambda: setattr(timed, "step_s", 0.0))
+                contact_window(rig, on_start=lambda timed=timed: setattr(timed, "step_s", 0.0))
         finally:
             world_module.pb = real_pb
         bare.append(timed.step_s / CONTACT_STEPS)

@@ -14,14 +14,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-
-from forcepool.collector.params import ProtocolParams, ceil_to_step
-from forcepool.collector.protocol import Outcome, TrialMachine
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
+from forcepool.collector.params import ProtocolParams, ceil_to_step
+from forcepool.collector.protocol import Outcome, TrialMachine
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
-from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool import Pool, SessionBuilder
 from forcepool.drivers.interfaces import PhysicalObject, Rig
 
 _log = logging.getLogger(__name__)
@@ -115,14 +114,11 @@ def run_campaign(
     The session is committed to the pool however the campaign ends, an interrupt included; a KeyboardInterrupt is
     re-raised after the session is safely written.
     """
-    physical = physical_object(obj)
     result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
     started_at = _utc_now()
-    # Logs stamp rig-clock seconds after this epoch: the wall time at which the rig clock read zero.
-    epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
     interrupted = False
-    rig_record = rig.describe()
     with pool.begin_session(obj.id) as session, LogWorker() as log_worker, OperatorInterrupt() as interrupt:
+        trials = _TrialRecorder(rig, obj, params, seed, session, log_worker, interrupt, on_step)
         try:
             for index in range(1, params.trials + 1):
                 if interrupt.requested:
@@ -130,10 +126,7 @@ def run_campaign(
                     break
                 if on_trial_start is not None:
                     on_trial_start(index)
-                summary = _run_one_trial(
-                    rig, physical, obj, params, session, log_worker, index, seed, epoch_ns, rig_record, on_step,
-                    interrupt,
-                )
+                summary = trials.run(index)
                 result.trials.append(summary)
                 if on_trial_end is not None:
                     on_trial_end(index, summary)
@@ -143,14 +136,14 @@ def run_campaign(
                 if summary.status != Outcome.MEASURED.value:
                     break
         except KeyboardInterrupt:
-            # A second Ctrl-C, or one from code run in the loop: keep what was measured so far.
-            _log.warning("interrupted between trials; recording the %d finished trials", len(result.trials))
+            # A second Ctrl-C, or one raised by a callback: keep what was measured so far.
+            _log.warning("interrupted; recording the %d finished trials", len(result.trials))
             interrupted = True
         _conclude(result, params, interrupted)
         record: dict[str, Any] = {
             "object": obj.to_dict(),
             "protocol": params.as_record(),
-            "rig": rig_record,
+            "rig": trials.rig_record,
             "seed": seed,
             "started_at": started_at,
             "ended_at": _utc_now(),
@@ -166,54 +159,69 @@ def run_campaign(
     return result
 
 
-def _run_one_trial(
-    rig: Rig,
-    physical: PhysicalObject,
-    obj: CatalogObject,
-    params: ProtocolParams,
-    session: Any,
-    log_worker: LogWorker,
-    index: int,
-    seed: int,
-    epoch_ns: int,
-    rig_record: dict[str, Any],
-    on_step: StepCallback | None,
-    interrupt: OperatorInterrupt,
-) -> TrialSummary:
-    wall_start_s = time.perf_counter()
-    rig.prepare_trial(physical)
-    machine = TrialMachine(
-        params,
-        open_gap_mm=rig.gripper.open_gap_mm,
-        min_gap_mm=rig.gripper.min_gap_mm,
-        object_width_mm=physical.grasp_width_mm,
-    )
-    log_path = session.log_path(index)
-    image_path = session.image_path(index)
-    metadata = {
-        "protocol": params.as_record(),
-        "object": obj.to_dict(),
-        "rig": rig_record,
-        "trial": {"index": index, "seed": seed},
-    }
-    with log_worker.open(log_path, epoch_ns, metadata, image_path=image_path) as log:
-        run = TrialRunner(rig, log, on_step=on_step, interrupt=interrupt).run(machine)
-    image_rel = image_path.relative_to(session.root).as_posix() if run.image is not None else None
-    res = run.result
-    return TrialSummary(
-        index=index,
-        status=res.outcome.value,
-        force_n=res.force_n,
-        slip_events=res.slip_events,
-        tightenings=res.tightenings,
-        protocol_time_s=round(res.protocol_time_s, 6),
-        wall_time_s=round(time.perf_counter() - wall_start_s, 4),
-        reason=res.reason,
-        start_force_n=res.start_force_n,
-        peak_force_n=res.peak_force_n,
-        image=image_rel,
-        log=log_path.relative_to(session.root).as_posix(),
-    )
+class _TrialRecorder:
+    """Runs the trials of one campaign on its rig, each with its log and pre-grasp image in the session."""
+
+    def __init__(
+        self,
+        rig: Rig,
+        obj: CatalogObject,
+        params: ProtocolParams,
+        seed: int,
+        session: SessionBuilder,
+        log_worker: LogWorker,
+        interrupt: OperatorInterrupt,
+        on_step: StepCallback | None,
+    ) -> None:
+        self.rig = rig
+        self.obj = obj
+        self.physical = physical_object(obj)
+        self.params = params
+        self.seed = seed
+        self.session = session
+        self.log_worker = log_worker
+        self.interrupt = interrupt
+        self.on_step = on_step
+        self.rig_record = rig.describe()
+        # Logs stamp rig-clock seconds after this epoch: the wall time at which the rig clock read zero.
+        self.epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
+
+    def run(self, index: int) -> TrialSummary:
+        """Run trial number index and return its summary."""
+        rig, session = self.rig, self.session
+        wall_start_s = time.perf_counter()
+        rig.prepare_trial(self.physical)
+        machine = TrialMachine(
+            self.params,
+            open_gap_mm=rig.gripper.open_gap_mm,
+            min_gap_mm=rig.gripper.min_gap_mm,
+            object_width_mm=self.physical.grasp_width_mm,
+        )
+        log_path = session.log_path(index)
+        image_path = session.image_path(index)
+        metadata = {
+            "protocol": self.params.as_record(),
+            "object": self.obj.to_dict(),
+            "rig": self.rig_record,
+            "trial": {"index": index, "seed": self.seed},
+        }
+        with self.log_worker.open(log_path, self.epoch_ns, metadata, image_path=image_path) as log:
+            run = TrialRunner(rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)
+        res = run.result
+        return TrialSummary(
+            index=index,
+            status=res.outcome.value,
+            force_n=res.force_n,
+            slip_events=res.slip_events,
+            tightenings=res.tightenings,
+            protocol_time_s=round(res.protocol_time_s, 6),
+            wall_time_s=round(time.perf_counter() - wall_start_s, 4),
+            reason=res.reason,
+            start_force_n=res.start_force_n,
+            peak_force_n=res.peak_force_n,
+            image=image_path.relative_to(session.root).as_posix() if run.image is not None else None,
+            log=log_path.relative_to(session.root).as_posix(),
+        )
 
 
 def _conclude(result: CampaignResult, params: ProtocolParams, interrupted: bool) -> None:

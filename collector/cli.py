@@ -17,9 +17,6 @@ from pathlib import Path
 from typing import Any, Callable, Optional, TypeVar
 
 import typer
-from rich.console import Console
-from rich.table import Table
-
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
 from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.collector.params import ProtocolParams
@@ -28,6 +25,8 @@ from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG, open_rig
 from forcepool.protocols.errors import ConfigurationError, ForcepoolError
+from rich.console import Console
+from rich.table import Table
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -229,7 +228,9 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
 @pool_app.command("show")
 @_exits_cleanly
 def pool_show(
-    object_id: str = typer.Argument(..., help="The object's id."), pool: Path = PoolOption, json_output: bool = JsonOption
+    object_id: str = typer.Argument(..., help="The object's id."),
+    pool: Path = PoolOption,
+    json_output: bool = JsonOption,
 ) -> int:
     """Show every session of one object, oldest first, with its trials."""
     sessions = Pool(pool).sessions(object_id)

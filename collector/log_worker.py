@@ -2,9 +2,9 @@
 
 A 500 Hz loop has 2 ms a step. Writing MCAP in the loop costs about 10 us a message, and every 1 MB chunk is
 zstd-compressed inside one ``add_message`` call, a pause of several milliseconds. Here the loop only appends each
-call to a batch; full batches go down a pipe to a worker process that owns the
-:class:`~forcepool.datasets.trial_log.TrialLogWriter` and also writes the pre-grasp image file. Closing a trial's log waits until the worker has finished the
-file, so a session is committed only with complete logs.
+call to a batch; full batches go down a socket to a worker process that owns the
+:class:`~forcepool.datasets.trial_log.TrialLogWriter` and also writes the pre-grasp image file. Closing a trial's
+log waits until the worker has finished the file, so a session is committed only with complete logs.
 
 The worker runs in a session of its own, so Ctrl-C at the terminal reaches only the control loop, whose job it is to
 handle it; if the control process dies, the worker finishes the open file before it exits, so a log is never left
@@ -24,7 +24,6 @@ from types import TracebackType
 from typing import Any, Mapping
 
 import numpy as np
-
 from forcepool.protocols.errors import PoolError
 
 _log = logging.getLogger(__name__)
@@ -154,7 +153,9 @@ class LogWorker:
     def __enter__(self) -> "LogWorker":
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.shutdown()
 
 
@@ -223,7 +224,9 @@ class QueuedTrialLog:
     def __enter__(self) -> "QueuedTrialLog":
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
 

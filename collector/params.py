@@ -81,7 +81,9 @@ class ProtocolParams:
         if not isinstance(self.trials, int) or self.trials < 1:
             raise ConfigurationError(f"protocol parameter trials must be a whole number >= 1, got {self.trials!r}")
         if self.aggregate not in ("median", "mean", "max"):
-            raise ConfigurationError(f"protocol parameter aggregate must be median, mean or max, got {self.aggregate!r}")
+            raise ConfigurationError(
+                f"protocol parameter aggregate must be median, mean or max, got {self.aggregate!r}"
+            )
         if self.start_force_n >= self.force_limit_n:
             raise ConfigurationError(
                 f"start_force_n ({self.start_force_n} N) must be below force_limit_n ({self.force_limit_n} N)"

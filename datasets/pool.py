@@ -29,7 +29,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-
 if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
     import pandas as pd
 

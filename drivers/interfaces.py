@@ -84,7 +84,7 @@ class Device(abc.ABC):
     def info(self) -> DeviceInfo:
         """Describe the device (model, backend, settings)."""
 
-    def shutdown(self) -> None:
+    def shutdown(self) -> None:  # noqa: B027 - a device with nothing to release keeps this default
         """Release the device and leave it safe (torque off, streams closed). Safe to call more than once."""
 
 

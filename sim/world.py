@@ -19,10 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from forcepool.sim._pybullet import pb
-
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.sim._pybullet import pb
 from forcepool.sim.settings import SimSettings
 
 _MM = 1e-3

@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import pytest
-
 from forcepool.collector.protocol import (
     CaptureImage,
     Command,

@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from forcepool.collector.campaign import CampaignStatus, run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import Observation, State, TrialMachine
@@ -18,7 +17,6 @@ from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.drivers.registry import open_rig
 from forcepool.protocols.errors import DeviceFaultError
-
 
 
 @pytest.fixture

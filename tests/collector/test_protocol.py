@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
-
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.protocol import (
     CaptureImage,
@@ -97,8 +97,8 @@ def test_force_only_increases_from_contact_to_the_end_of_the_hold(make_plant, ru
     end_t = next(e.t_s for e in machine.events if e.kind == "outcome")
     gaps = [c.gap_mm for t, c in plant.commands if isinstance(c, SetGap) and start_t <= t <= end_t]
     assert gaps, "expected tightenings during the lift"
-    assert all(b <= a for a, b in zip(gaps, gaps[1:]))
-    steps = [round(a - b, 9) for a, b in zip(gaps, gaps[1:])]
+    assert all(b <= a for a, b in itertools.pairwise(gaps))
+    steps = [round(a - b, 9) for a, b in itertools.pairwise(gaps)]
     assert set(steps) == {2.0}
 
 

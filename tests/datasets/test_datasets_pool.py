@@ -11,7 +11,6 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-
 from forcepool.datasets.pool import FORMAT_VERSION, POOL_TABLE_COLUMNS, Pool, load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import PoolError
@@ -191,7 +190,9 @@ while True:
 
 
 @pytest.mark.parametrize("kill_after_s", [0.05, 0.35, 0.8, 1.3])
-def test_sigkill_mid_write_leaves_a_readable_pool(helpers: SimpleNamespace, tmp_path: Path, kill_after_s: float) -> None:
+def test_sigkill_mid_write_leaves_a_readable_pool(
+    helpers: SimpleNamespace, tmp_path: Path, kill_after_s: float
+) -> None:
     root = tmp_path / "pool"
     child = subprocess.Popen([sys.executable, "-c", CRASH_WRITER, str(root), str(Path(__file__).parent)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)

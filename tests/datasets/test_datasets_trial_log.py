@@ -7,15 +7,14 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
+from forcepool.datasets.trial_log import TOPICS, JsonDecoderFactory, TrialLogWriter, read_trial_log
+from forcepool.protocols.errors import ConfigurationError, PoolError
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
-
-import cv2
-from forcepool.datasets.trial_log import TOPICS, JsonDecoderFactory, TrialLogWriter, read_trial_log
-from forcepool.protocols.errors import ConfigurationError, PoolError
 
 EPOCH_NS = 1_767_225_600_000_000_000
 METADATA = {
@@ -84,7 +83,10 @@ def test_plain_mcap_reader_sees_schemas_topics_counts_times_metadata(tmp_path: P
     for _schema, channel, message, value in decoded:
         by_topic.setdefault(channel.topic, []).append((message, value))
     [(image_message, compressed)] = by_topic["/camera/pregrasp"]
-    assert isinstance(compressed, CompressedImage) or type(compressed).DESCRIPTOR.full_name == "foxglove.CompressedImage"
+    assert (
+        isinstance(compressed, CompressedImage)
+        or type(compressed).DESCRIPTOR.full_name == "foxglove.CompressedImage"
+    )
     assert compressed.format == "png" and image_message.log_time == EPOCH_NS + 500_000_000
     assert compressed.timestamp.ToNanoseconds() == EPOCH_NS + 500_000_000
     decoded_rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(compressed.data, np.uint8), cv2.IMREAD_COLOR),

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import pytest
+import itertools
 
+import pytest
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.sim.rig import SimRig
 
@@ -51,7 +52,7 @@ def test_a_2_mm_tightening_adds_about_a_quarter_newton(make_rig, shape: str) -> 
         rig.gripper.command_gap(obj.grasp_width_mm - squeeze_mm)
         ticks(rig, 1000)
         forces.append(grasp_force(rig))
-    steps = [b - a for a, b in zip(forces, forces[1:3])]
+    steps = [b - a for a, b in itertools.pairwise(forces[:3])]
     for step in steps:
         assert step == pytest.approx(0.25, rel=0.10)
     assert forces[0] == pytest.approx(0.25, rel=0.10)
