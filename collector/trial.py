@@ -76,11 +76,10 @@ class TrialRunner:
         self.image: np.ndarray | None = None
         self._last: Observation | None = None
         self._fault: str | None = None
-        self._machine: TrialMachine | None = None
+        self._last_read_error: str | None = None
 
     def run(self, machine: TrialMachine) -> TrialRun:
         """Run the machine to its end on the rig and return what it measured."""
-        self._machine = machine
         clock = self.rig.clock
         state_every = max(1, round(STATE_LOG_PERIOD_S / clock.period_s))
         step_index = 0
@@ -123,7 +122,10 @@ class TrialRunner:
             height_mm = rig.arm.read_height_mm()
             obs = Observation(rig.clock.now_s(), reading.finger_forces_n, reading.slip, gap_mm, height_mm, fault)
         except DeviceError as error:
-            _log.error("device read failed: %s", error)
+            message = f"{type(error).__name__}: {error}"
+            if message != self._last_read_error:  # once per distinct error, not 500 times a second
+                _log.error("device read failed: %s", message)
+                self._last_read_error = message
             last = self._last
             obs = Observation(
                 rig.clock.now_s(),
@@ -131,7 +133,7 @@ class TrialRunner:
                 False,
                 last.gap_mm if last else rig.gripper.open_gap_mm,
                 last.height_mm if last else 0.0,
-                fault or f"{type(error).__name__}: {error}",
+                fault or message,
             )
         self._last = obs
         return obs
