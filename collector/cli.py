@@ -17,6 +17,9 @@ from pathlib import Path
 from typing import Any, Callable, Optional, TypeVar
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
 from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.collector.params import ProtocolParams
@@ -24,16 +27,14 @@ from forcepool.collector.protocol import Outcome
 from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG, open_rig
-from forcepool.protocols.errors import ConfigurationError, ForcepoolError
-from rich.console import Console
-from rich.table import Table
+from forcepool.protocols.errors import ConfigurationError, DeviceError, ForcepoolError, PoolError
 
 EXIT_OK = 0
-EXIT_INTERNAL = 1
-EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = ForcepoolError.exit_code  # an uncaught exception: Python's own exit code 1, with its traceback
+EXIT_BAD_INPUT = ConfigurationError.exit_code  # also typer's code for a usage error
 EXIT_NEEDS_TELEOP = 3
-EXIT_DEVICE_FAULT = 4
-EXIT_POOL_ERROR = 5
+EXIT_DEVICE_FAULT = DeviceError.exit_code
+EXIT_POOL_ERROR = PoolError.exit_code
 EXIT_INTERRUPTED = 130
 
 _EXIT_CODES_HELP = (
@@ -76,7 +77,7 @@ def _exits_cleanly(command: _Command) -> _Command:
             _err.print(f"error: {error}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(error.exit_code) from None
         except KeyboardInterrupt:
-            _err.print("interrupted: the arm was lowered and the gripper opened; the session so far is in the pool")
+            _err.print("interrupted; what was measured so far is recorded in the pool")
             raise typer.Exit(EXIT_INTERRUPTED) from None
         raise typer.Exit(code or EXIT_OK)
 
@@ -151,14 +152,12 @@ def run(
         overrides["trials"] = trials
     params = ProtocolParams().with_overrides(**overrides)
     experience_pool = Pool(pool)
-    display = CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm)
-    quiet = json_output
     with open_rig(rig, seed=seed, force_limit_n=force_limit_n) as the_rig:
-        if quiet:
+        if json_output:
             result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
         else:
             _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig!r}")
-            with display:
+            with CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm) as display:
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,
                     on_step=display.step, on_trial_start=display.trial_started, on_trial_end=display.trial_ended,

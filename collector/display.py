@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from forcepool.collector.campaign import CampaignResult, TrialSummary
-from forcepool.collector.protocol import Observation, TrialMachine
 from rich.console import Console, Group
 from rich.live import Live
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
+
+from forcepool.collector.campaign import CampaignResult, TrialSummary
+from forcepool.collector.protocol import Observation, TrialMachine
 
 
 @dataclass

@@ -24,6 +24,7 @@ from types import TracebackType
 from typing import Any, Mapping
 
 import numpy as np
+
 from forcepool.protocols.errors import PoolError
 
 _log = logging.getLogger(__name__)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Callable, Protocol
 
 import numpy as np
+
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.protocol import (
     CaptureImage,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from forcepool.drivers.interfaces import Arm, Camera, Clock, DeviceInfo, Gripper, TactileReading, TactileSensor
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.sim.world import _SHUT_DOWN, SimWorld

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.sim._pybullet import pb

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import pytest
+
 from forcepool.collector.protocol import (
     CaptureImage,
     Command,

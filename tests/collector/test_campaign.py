@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from forcepool.collector.campaign import CampaignStatus, run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import Observation, State, TrialMachine

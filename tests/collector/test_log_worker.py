@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from forcepool.collector.log_worker import BATCH_CALLS, LogWorker
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import PoolError

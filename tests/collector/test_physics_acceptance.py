@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from forcepool.collector.campaign import CampaignStatus, run_campaign
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.datasets.catalog import CatalogObject

@@ -6,6 +6,7 @@ import itertools
 import math
 
 import pytest
+
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.protocol import (
     CaptureImage,

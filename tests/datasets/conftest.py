@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, SessionBuilder
 from forcepool.datasets.trial_log import TrialLogWriter

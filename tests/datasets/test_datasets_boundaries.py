@@ -7,9 +7,10 @@ import sys
 from pathlib import Path
 
 import tomli_w
-from forcepool.datasets.catalog import CATEGORIES, SHAPES, CatalogObject, load_catalog
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from forcepool.datasets.catalog import CATEGORIES, SHAPES, CatalogObject, load_catalog
 
 
 def test_datasets_imports_nothing_of_drivers_sim_or_collector() -> None:

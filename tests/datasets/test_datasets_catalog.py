@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from forcepool.datasets.catalog import CATEGORIES, CatalogObject, load_catalog
 from forcepool.protocols.errors import ConfigurationError
 

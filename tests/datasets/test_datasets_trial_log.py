@@ -10,11 +10,12 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-from forcepool.datasets.trial_log import TOPICS, JsonDecoderFactory, TrialLogWriter, read_trial_log
-from forcepool.protocols.errors import ConfigurationError, PoolError
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
+
+from forcepool.datasets.trial_log import TOPICS, JsonDecoderFactory, TrialLogWriter, read_trial_log
+from forcepool.protocols.errors import ConfigurationError, PoolError
 
 EPOCH_NS = 1_767_225_600_000_000_000
 METADATA = {

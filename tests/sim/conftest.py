@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable, Iterator
 
 import pytest
+
 from forcepool.sim.rig import SimRig, open_sim_rig
 
 

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.sim.rig import SimRig, open_sim_rig
 

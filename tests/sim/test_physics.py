@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 
 import pytest
+
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.sim.rig import SimRig
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.drivers.registry import open_rig
 from forcepool.protocols.errors import ConfigurationError, DeviceError
