@@ -208,6 +208,13 @@ def _plain(value: Any) -> Any:
 def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
     """List the pool: one row per object's latest successful measurement."""
     table_df = load_pool_table(pool)
+    unfinished = Pool(pool).incomplete_sessions()
+    if unfinished:
+        _err.print(
+            f"note: {len(unfinished)} unfinished session(s) in {pool / '.staging'}, left by campaigns that did not end "
+            "(their files are kept there, never listed)",
+            markup=False,
+        )
     if json_output:
         _print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
         return EXIT_OK
