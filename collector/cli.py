@@ -53,7 +53,7 @@ pool_app = typer.Typer(help="The experience pool.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 app.add_typer(pool_app, name="pool")
 
-_err = Console(stderr=True)
+_err = Console(stderr=True, soft_wrap=True)
 _out = Console(soft_wrap=True)
 
 CatalogOption = typer.Option(
@@ -74,7 +74,7 @@ def _exits_cleanly(command: _Command) -> _Command:
         try:
             code = command(*args, **kwargs)
         except ForcepoolError as error:
-            _err.print(f"error: {error}", markup=False, highlight=False, soft_wrap=True)
+            _err.print(f"error: {error}", markup=False, highlight=False)
             raise typer.Exit(error.exit_code) from None
         except KeyboardInterrupt:
             _err.print("interrupted; what was measured so far is recorded in the pool")
