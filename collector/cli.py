@@ -241,7 +241,7 @@ def pool_show(
     """Show every session of one object, oldest first, with its trials."""
     sessions = Pool(pool).sessions(object_id)
     if not sessions:
-        raise ConfigurationError(f"no sessions for {object_id!r} in pool {pool}")
+        raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
     if json_output:
         _print_json({"object": object_id, "sessions": [{**s.record, "dir": str(s.dir)} for s in sessions]})
         return EXIT_OK
