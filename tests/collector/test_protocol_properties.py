@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import MoveArm, Outcome, SetGap, State, TrialMachine
+from forcepool.collector.protocol import Outcome, SetGap, State, TrialMachine
 
 plants = st.fixed_dictionaries(
     {
@@ -58,9 +58,16 @@ def test_every_trial_ends_lets_go_and_never_loosens(
         gaps = [c.gap_mm for t, c in plant.commands if isinstance(c, SetGap) and starts[0] <= t < outcome_t]
         assert all(b <= a for a, b in itertools.pairwise(gaps))
 
-    # It lets go: the last gap command opens fully, and a lifted object is lowered first.
+    # It puts the object down and lets go: the arm ends at the grasp height, the last gap command opens fully.
+    assert plant.height_mm <= params.height_tolerance_mm + 1e-9
     set_gaps = [c for _, c in plant.commands if isinstance(c, SetGap)]
     assert set_gaps[-1].gap_mm == plant.open_gap_mm
-    moves = [c for _, c in plant.commands if isinstance(c, MoveArm)]
-    if any(m.height_mm > 0 for m in moves) and not plant.gripper_stuck:
-        assert moves[-1].height_mm == 0.0
+
+
+def test_a_failure_at_the_start_of_the_lift_stops_the_arm_where_it_is(make_plant, run) -> None:
+    # Found by the property above: the force limit is reached before the arm has risen past the height tolerance.
+    plant = make_plant(width_mm=5.0, hold_force_n=1.0, stiffness_n_per_mm=0.5, min_gap_mm=-100.0)
+    machine = TrialMachine(ProtocolParams(force_limit_n=1.0), open_gap_mm=104.0, min_gap_mm=-100.0)
+    run(machine, plant)
+    assert machine.result.outcome is Outcome.FORCE_LIMIT
+    assert plant.height_mm <= ProtocolParams().height_tolerance_mm
