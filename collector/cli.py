@@ -131,12 +131,16 @@ def _campaign_json(result: CampaignResult) -> dict[str, Any]:
 def run(
     object_id: str = typer.Option(..., "--object", help="The catalog id of the object to measure, e.g. mustard."),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Trials per object (default 3)."),
+    protocol: Optional[Path] = typer.Option(
+        None, "--protocol", help="A TOML file of protocol parameters (start_force_n, lift_speed_mm_s, ...)."
+    ),
     catalog: Optional[list[Path]] = CatalogOption,
     pool: Path = PoolOption,
     seed: int = typer.Option(0, "--seed", help="Seed of the simulated sensor noise (same seed, same result)."),
     rig: str = typer.Option(DEFAULT_RIG, "--rig", help="The rig to run on; the built-in simulation by default."),
-    force_limit_n: float = typer.Option(
-        DEFAULT_FORCE_LIMIT_N, "--force-limit-n", help="The grasp force no command may exceed, in newtons."
+    force_limit_n: Optional[float] = typer.Option(
+        None, "--force-limit-n",
+        help=f"The grasp force no command may exceed, in newtons (default {DEFAULT_FORCE_LIMIT_N:g}).",
     ),
     json_output: bool = JsonOption,
 ) -> int:
@@ -147,12 +151,11 @@ def run(
     recorded as needing teleoperation, with the reason, and gets no F*.
     """
     obj = _lookup(_catalog(catalog), object_id)
-    overrides: dict[str, Any] = {"force_limit_n": force_limit_n}
-    if trials is not None:
-        overrides["trials"] = trials
-    params = ProtocolParams().with_overrides(**overrides)
+    options = {"trials": trials, "force_limit_n": force_limit_n}
+    overrides = {name: value for name, value in options.items() if value is not None}
+    params = (ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()).with_overrides(**overrides)
     experience_pool = Pool(pool)
-    with open_rig(rig, seed=seed, force_limit_n=force_limit_n) as the_rig:
+    with open_rig(rig, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
             result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
         else:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from forcepool.protocols.errors import ConfigurationError
@@ -61,6 +63,11 @@ class ProtocolParams:
     drop_confirm_s: float = 0.05
     # A slip seen with less than this headroom to the force limit cannot be answered by another tightening.
     force_limit_margin_n: float = 0.25
+    # The lift ends only once the arm has risen this far since the last slip, so that the object is off the table
+    # before its force is taken (a grip that still slips when the arm stops would otherwise look like a hold). When
+    # the planned lift is over too soon, it goes on, by up to max_extra_lift_mm.
+    min_clear_lift_mm: float = 5.0
+    max_extra_lift_mm: float = 50.0
     lower_speed_mm_s: float = 40.0
     gap_tolerance_mm: float = 1.0
     height_tolerance_mm: float = 0.5
@@ -76,9 +83,18 @@ class ProtocolParams:
         )
         for name in positive:
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (_is_number(value) and math.isfinite(value) and value > 0):
                 raise ConfigurationError(f"protocol parameter {name} must be a positive number, got {value!r}")
-        if not isinstance(self.trials, int) or self.trials < 1:
+        non_negative = (
+            "start_force_overshoot_n", "approach_margin_mm", "force_confirm_s", "contact_search_mm",
+            "slip_refractory_s", "settle_time_s", "drop_force_fraction", "drop_confirm_s", "force_limit_margin_n",
+            "zero_duration_s", "min_clear_lift_mm", "max_extra_lift_mm",
+        )
+        for name in non_negative:
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value) and value >= 0):
+                raise ConfigurationError(f"protocol parameter {name} must be a number >= 0, got {value!r}")
+        if not isinstance(self.trials, int) or isinstance(self.trials, bool) or self.trials < 1:
             raise ConfigurationError(f"protocol parameter trials must be a whole number >= 1, got {self.trials!r}")
         if self.aggregate not in ("median", "mean", "max"):
             raise ConfigurationError(
@@ -88,14 +104,20 @@ class ProtocolParams:
             raise ConfigurationError(
                 f"start_force_n ({self.start_force_n} N) must be below force_limit_n ({self.force_limit_n} N)"
             )
+        if not isinstance(self.timeouts_s, dict):
+            raise ConfigurationError(f"protocol parameter timeouts_s must be a table of seconds by state, got "
+                                     f"{self.timeouts_s!r}")
         unknown = set(self.timeouts_s) - set(_default_timeouts_s())
         if unknown:
             raise ConfigurationError(f"unknown protocol states in timeouts_s: {', '.join(sorted(unknown))}")
+        for state, value in self.timeouts_s.items():
+            if not (_is_number(value) and value > 0):
+                raise ConfigurationError(f"timeouts_s.{state} must be a positive number of seconds, got {value!r}")
 
     def timeout_s(self, state: str) -> float:
         """The longest a state may last before the trial ends as a timeout."""
         if state == "lifting":
-            return 2.0 * self.lift_height_mm / self.lift_speed_mm_s + 10.0
+            return 2.0 * (self.lift_height_mm + self.max_extra_lift_mm) / self.lift_speed_mm_s + 10.0
         return {**_default_timeouts_s(), **self.timeouts_s}.get(state, math.inf)
 
     def with_overrides(self, **overrides: Any) -> "ProtocolParams":
@@ -106,9 +128,28 @@ class ProtocolParams:
             raise ConfigurationError(f"unknown protocol parameters: {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **overrides)
 
+    @classmethod
+    def from_toml(cls, path: Path) -> "ProtocolParams":
+        """The defaults with the parameters a TOML file sets (top-level keys named as the fields here)."""
+        try:
+            with Path(path).open("rb") as stream:
+                table = tomllib.load(stream)
+        except OSError as error:
+            raise ConfigurationError(f"{path}: cannot read the protocol file: {error}") from None
+        except tomllib.TOMLDecodeError as error:
+            raise ConfigurationError(f"{path}: not valid TOML: {error}") from None
+        try:
+            return cls().with_overrides(**table)
+        except ConfigurationError as error:
+            raise ConfigurationError(f"{path}: {error}") from None
+
     def as_record(self) -> dict[str, Any]:
         """The parameters as plain data for session records and log metadata, with the protocol version."""
         return {"version": PROTOCOL_VERSION, **dataclasses.asdict(self)}
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def ceil_to_step(force_n: float, step_n: float) -> float:

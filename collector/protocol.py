@@ -6,8 +6,8 @@ and every transition can be tested without either. Every transition, slip event,
 an :class:`Event` for the log.
 
 The trial, in states: opening -> zeroing -> capturing -> approaching -> closing -> lifting -> settling -> lowering ->
-releasing -> done. A failure (no contact, dropped, force limit, device fault, timeout, aborted) stops the arm and
-leaves through lowering (when lifted) and releasing, so the object is always put down and let go.
+releasing -> done. A failure (no contact, dropped, not lifted, force limit, device fault, timeout, aborted) stops the
+arm and leaves through lowering (when lifted) and releasing, so the object is always put down and let go.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ class Outcome(str, enum.Enum):
     MEASURED = "measured"
     NO_CONTACT = "no_contact"
     DROPPED = "dropped"
+    NOT_LIFTED = "not_lifted"
     FORCE_LIMIT = "force_limit"
     DEVICE_FAULT = "device_fault"
     TIMEOUT = "timeout"
@@ -161,6 +162,8 @@ class TrialMachine:
         self._slip_events = 0
         self._tightenings = 0
         self._last_slip_event_s = -math.inf
+        self._height_at_last_slip_mm = 0.0
+        self._lift_extended = False
         self._start_force_n: float | None = None
         self._peak_force_n = 0.0
         self._low_force_since_s: float | None = None
@@ -282,8 +285,28 @@ class TrialMachine:
     def _lifting(self, obs: Observation, dt_s: float) -> None:
         if self._check_grip(obs):
             return
-        if obs.height_mm >= self.params.lift_height_mm - self.params.height_tolerance_mm:
+        p = self.params
+        clear = obs.height_mm - self._height_at_last_slip_mm >= p.min_clear_lift_mm
+        if obs.height_mm < p.lift_height_mm - p.height_tolerance_mm:
+            return
+        if clear:
+            if self._lift_extended:
+                self._pending.append(StopArm())
             self._enter(State.SETTLING, obs)
+        elif not self._lift_extended:
+            self._lift_extended = True
+            self._event(
+                obs, "extend_lift",
+                f"lift goes on: only {obs.height_mm - self._height_at_last_slip_mm:.1f} mm since the last slip",
+            )
+            self._pending.append(MoveArm(p.lift_height_mm + p.max_extra_lift_mm, p.lift_speed_mm_s))
+        elif obs.height_mm >= p.lift_height_mm + p.max_extra_lift_mm - p.height_tolerance_mm:
+            self._fail(
+                Outcome.NOT_LIFTED,
+                f"still slipping {p.lift_height_mm + p.max_extra_lift_mm:g} mm up: the object did not leave the "
+                "table",
+                obs,
+            )
 
     def _settling(self, obs: Observation, dt_s: float) -> None:
         if self._check_grip(obs):
@@ -347,6 +370,7 @@ class TrialMachine:
         if obs.slip and obs.t_s - self._last_slip_event_s >= p.slip_refractory_s:
             self._slip_events += 1
             self._last_slip_event_s = obs.t_s
+            self._height_at_last_slip_mm = obs.height_mm
             self._event(obs, "slip", f"slip {self._slip_events} at {force_n:.3f} N", force_n=force_n)
             if force_n + p.force_limit_margin_n > p.force_limit_n:
                 self._fail(

@@ -120,3 +120,23 @@ def test_help_explains_the_exit_codes(tmp_path: Path) -> None:
         assert words in proc.stdout
     run_help = collect("run", "--help", cwd=tmp_path)
     assert run_help.returncode == 0 and "--object" in run_help.stdout and "--pool" in run_help.stdout
+
+
+def test_protocol_file_sets_parameters_and_a_bad_one_is_one_line(tmp_path: Path) -> None:
+    protocol = tmp_path / "short.toml"
+    protocol.write_text("trials = 1\nlift_height_mm = 30.0\n\n[timeouts_s]\nclosing = 40.0\n")
+    proc = collect("run", "--object", "mustard", "--protocol", str(protocol), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert len(out["trials"]) == 1
+    # A 30 mm lift is too short for the tightenings the mustard needs; the lift goes on until the grip holds.
+    assert out["f_star_n"] >= 8.45
+    [session] = Path(out["session"]).parent.iterdir()
+    record = json.loads((session / "session.json").read_text())
+    assert record["protocol"]["lift_height_mm"] == 30.0
+    assert record["protocol"]["timeouts_s"] == {"closing": 40.0}
+
+    protocol.write_text('lift_speed_mm_s = "fast"\n')
+    bad = collect("run", "--object", "mustard", "--protocol", str(protocol), cwd=tmp_path)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count("\n") == 0 and "lift_speed_mm_s" in bad.stderr and "short.toml" in bad.stderr

@@ -245,6 +245,10 @@ def test_bad_parameters_are_configuration_errors(make_plant, run) -> None:
         ProtocolParams().with_overrides(lift_mm=3)
     with pytest.raises(ConfigurationError, match="trials"):
         ProtocolParams(trials=0)
+    with pytest.raises(ConfigurationError, match="settle_time_s must be a number >= 0"):
+        ProtocolParams(settle_time_s=-0.1)
+    with pytest.raises(ConfigurationError, match="timeouts_s.closing"):
+        ProtocolParams(timeouts_s={"closing": 0})
 
 
 def test_force_above_the_limit_fails_only_when_it_lasts(make_plant, run) -> None:
@@ -267,3 +271,28 @@ def test_force_above_the_limit_fails_only_when_it_lasts(make_plant, run) -> None
         machine.step(at(i, 7.0))
     assert machine.state in (State.LOWERING, State.RELEASING)
     assert "exceeds the limit" in next(e.text for e in machine.events if e.kind == "outcome")
+
+
+def test_a_lift_that_ends_while_slipping_goes_on_until_the_grip_holds(make_plant, run) -> None:
+    # 10 mm at 5 mm/s is 2 s, too short for the ~15 tightenings 4 N needs: the lift must go on.
+    params = ProtocolParams(lift_height_mm=10.0, min_clear_lift_mm=5.0)
+    plant = make_plant(width_mm=90.0, hold_force_n=4.0)
+    machine = machine_for(plant, params)
+    run(machine, plant)
+    result = machine.result
+    assert result.outcome is Outcome.MEASURED
+    assert result.force_n >= 4.0
+    assert any(e.kind == "extend_lift" for e in machine.events)
+    settle_t = next(e.t_s for e in machine.events if e.kind == "transition" and e.fields["state_to"] == "settling")
+    last_slip_t = max(e.t_s for e in machine.events if e.kind == "slip")
+    assert settle_t - last_slip_t >= 5.0 / 5.0 - 0.01  # 5 mm of slip-free lift at 5 mm/s
+
+
+def test_an_object_that_never_leaves_the_table_is_not_lifted(make_plant, run) -> None:
+    params = ProtocolParams(lift_height_mm=5.0, max_extra_lift_mm=5.0)
+    plant = make_plant(width_mm=90.0, hold_force_n=9.0)
+    machine = machine_for(plant, params)
+    run(machine, plant)
+    assert machine.result.outcome is Outcome.NOT_LIFTED
+    assert machine.result.force_n is None
+    assert plant.height_mm == pytest.approx(0.0, abs=0.5)
