@@ -201,6 +201,19 @@ class TrialMachine:
         """Abort at the next step: stop the lift, lower, open, then end."""
         self._abort_reason = reason
 
+    def abandon(self, obs: Observation, reason: str) -> None:
+        """End the trial at once, wherever it is, after the caller stopped the devices itself (an emergency stop).
+
+        The outcome is ABORTED unless the trial already had one; no commands follow.
+        """
+        if self.done:
+            return
+        if self._outcome is None:
+            self._outcome = Outcome.ABORTED
+            self._event(obs, "outcome", f"aborted: {reason}", outcome=Outcome.ABORTED.value, reason=reason)
+        self._pending.clear()
+        self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
+
     def drain_events(self) -> list[Event]:
         """The events recorded since the last call."""
         events, self.events = self.events, []

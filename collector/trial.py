@@ -2,7 +2,8 @@
 
 This is the only place where the protocol meets the devices. Device errors become fault observations, so the state
 machine decides how to leave; Ctrl-C becomes an abort request, so the arm is lowered and the gripper opened before the
-trial ends (see forcepool.collector.interrupts). A second Ctrl-C stops the arm and opens the gripper at once.
+trial ends (see forcepool.collector.interrupts). A second Ctrl-C stops the arm and opens the gripper at once, and
+the trial ends there, aborted.
 """
 
 from __future__ import annotations
@@ -107,7 +108,11 @@ class TrialRunner:
                 if abort_requested:
                     _log.warning("interrupted again: stopping the arm and opening the gripper now")
                     self._emergency_release()
-                    raise
+                    last = self._last or Observation(clock.now_s(), (0.0, 0.0), False, 0.0, 0.0)
+                    machine.abandon(last, "stopped at once by a second interrupt")
+                    for event in machine.drain_events():
+                        self.log.event(event.t_s, event.kind, event.text, **event.fields)
+                    break
                 _log.warning("interrupted: stopping the lift, lowering and opening before exit")
                 abort_requested = True
                 machine.request_abort("interrupted by the operator (Ctrl-C)")

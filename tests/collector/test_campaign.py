@@ -82,6 +82,9 @@ def test_ctrl_c_during_a_lift_lowers_opens_and_records_the_session(tmp_path: Pat
         assert rig.gripper.read_gap_mm() == pytest.approx(rig.gripper.open_gap_mm, abs=1.0)
     [session] = pool.sessions("mustard")
     assert session.status == "aborted"
+    [trial] = session.trials
+    assert trial.status == "aborted" and "second interrupt" in trial.reason
+    assert read_trial_log(trial.log_path).complete
     assert [t.status for t in session.trials] == ["aborted"]
     events = read_trial_log(session.trials[0].log_path).events
     assert [e["state_to"] for e in events if e["kind"] == "transition"][-3:] == ["lowering", "releasing", "done"]
@@ -152,6 +155,9 @@ def test_a_second_ctrl_c_stops_the_arm_at_once(tmp_path: Path, mustard) -> None:
         assert rig.gripper.read_gap_mm() > 90.0
     [session] = pool.sessions("mustard")
     assert session.status == "aborted"
+    [trial] = session.trials
+    assert trial.status == "aborted" and "second interrupt" in trial.reason
+    assert read_trial_log(trial.log_path).complete
 
 
 def test_start_force_is_not_overshot_on_the_simulation(tmp_path: Path, mustard) -> None:
