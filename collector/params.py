@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.protocols.errors import ConfigurationError
 
 PROTOCOL_VERSION = "1"
@@ -34,14 +35,13 @@ class ProtocolParams:
     """Every knob of the measurement protocol. Forces in N, distances in mm, speeds in mm/s, times in s."""
 
     start_force_n: float = 0.25
-    start_force_overshoot_n: float = 0.1
     lift_height_mm: float = 50.0
     lift_speed_mm_s: float = 5.0
     tighten_step_mm: float = 2.0
     trials: int = 3
     aggregate: str = "median"
     round_step_n: float = 0.25
-    force_limit_n: float = 10.0
+    force_limit_n: float = DEFAULT_FORCE_LIMIT_N
 
     # Closing: fast to the object's width plus this margin (when the width is known), then slowly until the
     # start force is reached. contact_force_n separates touching from sensor noise.
@@ -86,7 +86,7 @@ class ProtocolParams:
             if not (_is_number(value) and math.isfinite(value) and value > 0):
                 raise ConfigurationError(f"protocol parameter {name} must be a positive number, got {value!r}")
         non_negative = (
-            "start_force_overshoot_n", "approach_margin_mm", "force_confirm_s", "contact_search_mm",
+            "approach_margin_mm", "force_confirm_s", "contact_search_mm",
             "slip_refractory_s", "settle_time_s", "drop_force_fraction", "drop_confirm_s", "force_limit_margin_n",
             "zero_duration_s", "min_clear_lift_mm", "max_extra_lift_mm",
         )

@@ -6,7 +6,6 @@ import dataclasses
 from typing import Any
 
 from forcepool.drivers.interfaces import PhysicalObject, Rig
-from forcepool.protocols.errors import ConfigurationError
 from forcepool.sim.backends import SimArm, SimCamera, SimClock, SimGripper, SimTactile
 from forcepool.sim.settings import SimSettings
 from forcepool.sim.world import SimWorld
@@ -51,8 +50,7 @@ class SimRig(Rig):
 def open_sim_rig(seed: int = 0, force_limit_n: float = 10.0, **settings: Any) -> SimRig:
     """Open the simulated rig with a noise seed, a force limit in N and SimSettings field overrides.
 
-    An unknown setting is a ConfigurationError that names it and lists the known ones.
+    An unknown setting is a ConfigurationError that names it and lists the known ones; so is a force limit that
+    is not positive (checked by the world).
     """
-    if not force_limit_n > 0:
-        raise ConfigurationError(f"force_limit_n must be positive, got {force_limit_n}")
     return SimRig(SimSettings.from_overrides(**settings), seed=seed, force_limit_n=force_limit_n)
