@@ -87,6 +87,13 @@ class Device(abc.ABC):
     def shutdown(self) -> None:  # noqa: B027 - a device with nothing to release keeps this default
         """Release the device and leave it safe (torque off, streams closed). Safe to call more than once."""
 
+    def stats(self) -> dict[str, float | int | str]:
+        """Counters and health figures for ``collect doctor`` and the logs (retries, dropped lines, stream rate).
+
+        Keys carry their unit (``rate_hz``, ``retries``, ``last_error``); a device with nothing to report returns {}.
+        """
+        return {}
+
 
 class Gripper(Device):
     """A parallel gripper commanded by the gap between its fingers."""

@@ -10,9 +10,17 @@ from __future__ import annotations
 
 
 class ForcepoolError(Exception):
-    """Base of every error forcepool raises on purpose."""
+    """Base of every error forcepool raises on purpose.
+
+    ``hint``, when given, tells the user what to try (add yourself to the dialout group, check the baud rate, ...);
+    ``collect doctor`` prints it beside the error.
+    """
 
     exit_code: int = 1
+
+    def __init__(self, *args: object, hint: str | None = None) -> None:
+        super().__init__(*args)
+        self.hint = hint
 
 
 class ConfigurationError(ForcepoolError, ValueError):
@@ -34,8 +42,8 @@ class DeviceTimeoutError(DeviceError, TimeoutError):
 class DeviceFaultError(DeviceError):
     """A device reported a fault; ``bits`` names the decoded fault flags (for example ``["overload"]``)."""
 
-    def __init__(self, message: str, bits: list[str] | None = None) -> None:
-        super().__init__(message)
+    def __init__(self, message: str, bits: list[str] | None = None, hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
         self.bits = list(bits or [])
 
 
