@@ -8,6 +8,7 @@ Exit codes (also in the README and `collect --help`):
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -22,11 +23,13 @@ from rich.table import Table
 
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
 from forcepool.collector.display import CampaignDisplay, summary_table
+from forcepool.collector.doctor import check_rig
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import Outcome
 from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
-from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG, open_rig
+from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
+from forcepool.drivers.rig_file import RigSpec, open_rig_spec, resolve_rig_spec
 from forcepool.protocols.errors import ConfigurationError, DeviceError, ForcepoolError, PoolError
 
 EXIT_OK = 0
@@ -61,6 +64,11 @@ CatalogOption = typer.Option(
 )
 PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
 JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
+RigOption = typer.Option(
+    DEFAULT_RIG, "--rig",
+    help="The rig: a name (sim, the built-in simulation; emulated, the real drivers against emulated devices) "
+    "or the path of a rig file (TOML).",
+)
 
 
 _Command = TypeVar("_Command", bound=Callable[..., Optional[int]])
@@ -93,6 +101,20 @@ def _lookup(catalog: Catalog, object_id: str) -> CatalogObject:
         return catalog.get(object_id)
     except ConfigurationError as error:
         raise ConfigurationError(f"{error} (`collect objects list` shows them all)") from None
+
+
+def _force_limit_n(rig_spec: RigSpec, requested_n: Optional[float], protocol_n: float) -> float:
+    """The force limit to run with: --force-limit-n, else the rig file's, else the protocol's; never above the
+    rig file's, which is the hardware's own limit."""
+    rig_limit_n = rig_spec.force_limit_n
+    if requested_n is None:
+        return rig_limit_n if rig_limit_n is not None else protocol_n
+    if rig_limit_n is not None and requested_n > rig_limit_n:
+        raise ConfigurationError(
+            f"--force-limit-n {requested_n:g} N exceeds the force limit of rig file {rig_spec.source} "
+            f"({rig_limit_n:g} N)"
+        )
+    return requested_n
 
 
 def _print_json(data: Any) -> None:
@@ -137,10 +159,11 @@ def run(
     catalog: Optional[list[Path]] = CatalogOption,
     pool: Path = PoolOption,
     seed: int = typer.Option(0, "--seed", help="Seed of the simulated sensor noise (same seed, same result)."),
-    rig: str = typer.Option(DEFAULT_RIG, "--rig", help="The rig to run on; the built-in simulation by default."),
+    rig: str = RigOption,
     force_limit_n: Optional[float] = typer.Option(
         None, "--force-limit-n",
-        help=f"The grasp force no command may exceed, in newtons (default {DEFAULT_FORCE_LIMIT_N:g}).",
+        help="The grasp force no command may exceed, in newtons (default: the rig file's, else the protocol "
+        f"file's, else {DEFAULT_FORCE_LIMIT_N:g}); never above a rig file's own limit.",
     ),
     json_output: bool = JsonOption,
 ) -> int:
@@ -151,15 +174,16 @@ def run(
     recorded as needing teleoperation, with the reason, and gets no F*.
     """
     obj = _lookup(_catalog(catalog), object_id)
-    options = {"trials": trials, "force_limit_n": force_limit_n}
-    overrides = {name: value for name, value in options.items() if value is not None}
-    params = (ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()).with_overrides(**overrides)
+    rig_spec = resolve_rig_spec(rig)
+    params = ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()
+    overrides = {"trials": trials, "force_limit_n": _force_limit_n(rig_spec, force_limit_n, params.force_limit_n)}
+    params = params.with_overrides(**{name: value for name, value in overrides.items() if value is not None})
     experience_pool = Pool(pool)
-    with open_rig(rig, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
+    with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
             result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
         else:
-            _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig!r}")
+            _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig_spec.name!r}")
             with CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm) as display:
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,
@@ -259,6 +283,45 @@ def pool_show(
             _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
         _out.print(f"  in {s.dir}", markup=False)
     return EXIT_OK
+
+
+@app.command()
+@_exits_cleanly
+def doctor(
+    rig: str = RigOption,
+    force_limit_n: Optional[float] = typer.Option(
+        None, "--force-limit-n",
+        help=f"The force limit to open the gripper with, in N (default {DEFAULT_FORCE_LIMIT_N:g}).",
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of simulated noise, for simulated rigs."),
+    json_output: bool = JsonOption,
+) -> int:
+    """Check each device of a rig: found or not, model and firmware, stream rate, last error, and what to try.
+
+    Exits 0 when every device is healthy, 4 when any is not.
+    """
+    rig_spec = resolve_rig_spec(rig)
+    limit_n = _force_limit_n(rig_spec, force_limit_n, DEFAULT_FORCE_LIMIT_N)
+    checks = check_rig(rig_spec, seed=seed, force_limit_n=limit_n)
+    healthy = all(check.healthy for check in checks)
+    if json_output:
+        _print_json({"rig": rig_spec.name, "healthy": healthy, "devices": [dataclasses.asdict(c) for c in checks]})
+    else:
+        table = Table(title=f"rig {rig_spec.name}: {'every device healthy' if healthy else 'NOT healthy'}")
+        for column in ("device", "backend", "status", "model", "details", "stream (Hz)"):
+            table.add_column(column)
+        for check in checks:
+            table.add_row(
+                check.kind, check.backend, "ok" if check.healthy else "[red]FAILED[/]", check.model, check.details,
+                f"{check.rate_hz:.0f}" if check.rate_hz is not None else "",
+            )
+        _out.print(table)
+        for check in checks:
+            if check.error:
+                _out.print(f"{check.kind}: {check.error}", markup=False, highlight=False)
+            if check.hint:
+                _out.print(f"  hint: {check.hint}", markup=False, highlight=False)
+    return EXIT_OK if healthy else EXIT_DEVICE_FAULT
 
 
 def main() -> None:

@@ -1,10 +1,12 @@
-"""Rigs chosen by name, the way python-can picks ``can.Bus(interface=...)``.
+"""Rigs and device backends chosen by name, the way python-can picks ``can.Bus(interface=...)``.
 
-Each entry maps a name to ``"module:factory"``; the module is imported only when that rig is opened, so an optional
-backend's library is needed only by those who choose it. Third-party packages add rigs through the entry point
-group ``forcepool.rigs`` (``name = "package.module:factory"``) without forking.
+Each entry maps a name to ``"module:factory"``; the module is imported only when that rig or backend is opened, so
+an optional backend's library (pyrealsense2, franky) is needed only by those who choose it. Third-party packages add
+their own without forking, through entry points (``name = "package.module:factory"``):
 
-A factory is called as ``factory(seed=..., force_limit_n=..., **settings)`` and returns a :class:`Rig`.
+- ``forcepool.rigs``: whole rigs, called as ``factory(seed=..., force_limit_n=..., **settings)``, returning a Rig;
+- ``forcepool.grippers``, ``forcepool.tactile``, ``forcepool.cameras``, ``forcepool.arms``: single devices that a rig
+  file names by ``backend``, called as ``factory(**settings)``; a gripper factory also gets ``force_limit_n=``.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import logging
 from importlib.metadata import entry_points
 from typing import Any, Callable
 
-from forcepool.drivers.interfaces import Rig
+from forcepool.drivers.interfaces import Device, Rig
 from forcepool.protocols.errors import ConfigurationError
 
 _log = logging.getLogger(__name__)
@@ -23,30 +25,75 @@ ENTRY_POINT_GROUP = "forcepool.rigs"
 
 BUILTIN_RIGS: dict[str, str] = {
     "sim": "forcepool.sim.rig:open_sim_rig",
+    "emulated": "forcepool.sim.emulated_rig:open_emulated_rig",
+}
+
+DEVICE_KINDS = ("gripper", "tactile", "camera", "arm")
+
+DEVICE_ENTRY_POINT_GROUPS: dict[str, str] = {
+    "gripper": "forcepool.grippers",
+    "tactile": "forcepool.tactile",
+    "camera": "forcepool.cameras",
+    "arm": "forcepool.arms",
+}
+
+BUILTIN_BACKENDS: dict[str, dict[str, str]] = {
+    "gripper": {"legato": "forcepool.drivers.legato:open_legato_gripper"},
+    "tactile": {
+        "forte": "forcepool.drivers.forte:open_forte_fingers",
+        "can": "forcepool.drivers.can_tactile:open_can_tactile",
+    },
+    "camera": {
+        "opencv": "forcepool.drivers.opencv_camera:open_opencv_camera",
+        "realsense": "forcepool.drivers.realsense_camera:open_realsense_camera",
+    },
+    "arm": {"franka": "forcepool.drivers.franka_arm:open_franka_arm"},
 }
 
 DEFAULT_RIG = "sim"
 DEFAULT_FORCE_LIMIT_N = 10.0
 
 
+def _with_entry_points(builtin: dict[str, str], group: str) -> dict[str, str]:
+    found = dict(builtin)
+    for entry in entry_points(group=group):
+        found.setdefault(entry.name, entry.value)
+    return found
+
+
 def available_rigs() -> dict[str, str]:
     """Every rig name known here, built-in and from entry points, with its ``module:factory`` target."""
-    rigs = dict(BUILTIN_RIGS)
-    for entry in entry_points(group=ENTRY_POINT_GROUP):
-        rigs.setdefault(entry.name, entry.value)
-    return rigs
+    return _with_entry_points(BUILTIN_RIGS, ENTRY_POINT_GROUP)
 
 
-def _load_factory(name: str, target: str) -> Callable[..., Rig]:
+def available_backends(kind: str) -> dict[str, str]:
+    """Every backend of one device kind ("gripper", "tactile", "camera", "arm"), built-in and from entry points."""
+    if kind not in DEVICE_KINDS:
+        raise ConfigurationError(f"unknown device kind {kind!r}; kinds: {', '.join(DEVICE_KINDS)}")
+    return _with_entry_points(BUILTIN_BACKENDS[kind], DEVICE_ENTRY_POINT_GROUPS[kind])
+
+
+def _load_factory(what: str, target: str) -> Callable[..., Any]:
     module_name, _, attribute = target.partition(":")
     try:
         module = importlib.import_module(module_name)
     except ImportError as error:
-        raise ConfigurationError(f"rig {name!r} needs {error.name!r}, which is not installed: {error}") from error
+        raise ConfigurationError(f"{what} needs {error.name!r}, which is not installed: {error}") from error
     try:
         return getattr(module, attribute)
     except AttributeError as error:
-        raise ConfigurationError(f"rig {name!r}: {module_name} has no factory {attribute!r}") from error
+        raise ConfigurationError(f"{what}: {module_name} has no factory {attribute!r}") from error
+
+
+def check_force_limit(force_limit_n: float) -> float:
+    """``force_limit_n`` as a float, or a ConfigurationError when it is not a positive number of newtons."""
+    try:
+        value = float(force_limit_n)
+    except (TypeError, ValueError) as error:
+        raise ConfigurationError(f"force_limit_n must be a number of newtons, got {force_limit_n!r}") from error
+    if not value > 0 or value != value or value == float("inf"):
+        raise ConfigurationError(f"force_limit_n must be positive and finite, got {force_limit_n}")
+    return value
 
 
 def open_rig(
@@ -55,9 +102,20 @@ def open_rig(
     """Open the rig called ``name`` with a seed (for simulated noise) and a force limit in newtons."""
     rigs = available_rigs()
     if name not in rigs:
-        raise ConfigurationError(f"unknown rig {name!r}; known rigs: {', '.join(sorted(rigs))}")
-    if not force_limit_n > 0:
-        raise ConfigurationError(f"force_limit_n must be positive, got {force_limit_n}")
-    factory = _load_factory(name, rigs[name])
+        raise ConfigurationError(f"unknown rig {name!r}; known rigs: {', '.join(sorted(rigs))} (or a rig file)")
+    force_limit_n = check_force_limit(force_limit_n)
+    factory = _load_factory(f"rig {name!r}", rigs[name])
     _log.debug("opening rig %s with %s", name, settings)
     return factory(seed=seed, force_limit_n=force_limit_n, **settings)
+
+
+def open_device(kind: str, backend: str, **settings: Any) -> Device:
+    """Open one device of ``kind`` through the backend called ``backend`` with its settings."""
+    backends = available_backends(kind)
+    if backend not in backends:
+        raise ConfigurationError(
+            f"unknown {kind} backend {backend!r}; known {kind} backends: {', '.join(sorted(backends))}"
+        )
+    factory = _load_factory(f"{kind} backend {backend!r}", backends[backend])
+    _log.debug("opening %s backend %s with %s", kind, backend, settings)
+    return factory(**settings)
