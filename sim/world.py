@@ -77,6 +77,9 @@ class SimWorld:
         self._k = settings.pad_stiffness_n_per_m
         self._c = 2.0 * math.sqrt(settings.pad_stiffness_n_per_m * settings.pad_mass_kg)
         self._pad_force_cap_n = self.force_limit_n / 2.0
+        # The spring force each pad's drive applied in the last step (left, right), N, signed along x (the left pad
+        # closes toward +x, the right one toward -x).
+        self.pad_drive_forces_n = (0.0, 0.0)
         self._half_thickness_m = settings.pad_thickness_mm * _MM / 2.0
         self._slip_n = settings.slip_window_steps
         self._max_gap_move_mm = settings.gripper_speed_mm_s * settings.time_step_s
@@ -266,6 +269,13 @@ class SimWorld:
         """The right pad's spring anchor for a target gap (the left one's is its negative)."""
         return target_gap_mm * 0.5e-3 + self._half_thickness_m
 
+    def set_pad_force_cap_n(self, cap_n: float) -> None:
+        """Cap each pad's spring force at ``cap_n`` N (like a servo's goal current), never above force_limit_n / 2.
+
+        0 makes the pads limp, like servos with their torque off.
+        """
+        self._pad_force_cap_n = min(max(float(cap_n), 0.0), self.force_limit_n / 2.0)
+
     def command_gap_mm(self, gap_mm: float) -> None:
         """Set the gap the pad spring targets ramp toward at ``gripper_speed_mm_s`` (clamped to the gripper range)."""
         s = self.settings
@@ -355,6 +365,7 @@ class SimWorld:
         # Bullet clears joint torques after every step, so the springs must be applied every step.
         pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=(f_left, f_right),
                                      physicsClientId=c)
+        self.pad_drive_forces_n = (f_left, f_right)
         if self._arm_goal_m is not None or self._arm_ref_vel_m_s != 0.0 or self._arm_cmd_vel_m_s != 0.0 \
                 or abs(self._arm_ref_m - self._q_carriage) > _ARM_DEADBAND_M:
             vel_cmd = self._advance_arm_reference()
