@@ -1,0 +1,645 @@
+"""An emulated Dynamixel Protocol 2.0 bus of XM430-W350 servos on a pseudo-terminal.
+
+The real LEGATO driver and the vendor's ``dynamixel_sdk`` open :attr:`DynamixelBusEmulator.port` (a ``/dev/pts/N``)
+as if it were the U2D2, so both are tested end to end without hardware. Each :class:`EmulatedServo` holds a real
+control table (:mod:`forcepool.protocols.xm430`) and answers PING, READ, WRITE, REBOOT, SYNC READ, SYNC WRITE,
+BULK READ and BULK WRITE the way the servo does: Status Return Level honoured, EEPROM writable only with torque
+off, read-only registers refused, a latched hardware error sets the Alert bit and keeps torque off until REBOOT,
+and the Bus Watchdog stops the servo when the host goes quiet.
+
+Use from Python::
+
+    with DynamixelBusEmulator((1, 2)) as bus:       # started; closed on exit
+        gripper = open_legato_gripper(port=bus.port, force_limit_n=10.0)
+
+Physics: ``physics="kinematic"`` moves Present Position toward Goal Position at Profile Velocity on the injected
+``clock`` (no load, so Present Current stays small). ``physics="external"`` moves nothing: a coupling (the emulated
+rig stepping a PyBullet world) reads the goals and writes the present values, both thread-safe::
+
+    goal = bus.register(1, "goal_position")        # raw register value (counts, 2.69 mA units, ...)
+    limit = bus.register(1, "goal_current")
+    on = bus.register(1, "torque_enable")
+    bus.set_register(1, "present_position", 2300)   # bypasses access rules (for present_* values)
+    bus.set_register(1, "present_current", -45)
+
+Fault injection (thread-safe, any time): :meth:`~DynamixelBusEmulator.inject_drop`,
+:meth:`~DynamixelBusEmulator.inject_corruption`, :meth:`~DynamixelBusEmulator.stop_answering`,
+:meth:`~DynamixelBusEmulator.hardware_fault`, :meth:`~DynamixelBusEmulator.delay_replies`,
+:meth:`~DynamixelBusEmulator.clear_faults`; :meth:`~DynamixelBusEmulator.stats` counts what was served.
+
+For the command line (``collect emulate gripper --link /tmp/ttyDXL``)::
+
+    serve_gripper_emulator("/tmp/ttyDXL", servo_ids=(1, 2))   # blocks until Ctrl-C (or stop_event.set())
+
+It makes a symbolic link at ``link`` to the pseudo-terminal (removed on exit), serves until a KeyboardInterrupt or
+until ``stop_event`` is set, and returns the emulator's :meth:`~DynamixelBusEmulator.stats`.
+
+Not emulated: timing on the wire (baud rate, Return Delay Time; use :meth:`delay_replies`), REG WRITE / ACTION /
+FACTORY RESET / CLEAR and the fast sync/bulk reads (answered with an instruction error), indirect addresses (the
+table ends at address 148; reading past it is an access error), the boot time after a REBOOT.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import threading
+import time
+from typing import Callable, Iterable, Literal, Sequence
+
+from forcepool.protocols import xm430
+from forcepool.protocols.dynamixel import (
+    BROADCAST_ID,
+    Instruction,
+    InstructionPacket,
+    PacketDecoder,
+    ReadRequest,
+    ResultError,
+    StatusFlags,
+    StatusPacket,
+    WriteRequest,
+    parse_bulk_read,
+    parse_bulk_write,
+    parse_read,
+    parse_sync_read,
+    parse_sync_write,
+    parse_write,
+)
+from forcepool.protocols.errors import ConfigurationError, ProtocolError
+from forcepool.sim.pty_link import PseudoTerminal
+
+_log = logging.getLogger(__name__)
+
+Physics = Literal["kinematic", "external"]
+
+NO_LOAD_CURRENT_UNITS = 4
+"""Present Current (2.69 mA units) of a servo holding still without load, in the kinematic physics."""
+
+MOVING_CURRENT_UNITS = 25
+"""Present Current of a servo moving without load, in the kinematic physics."""
+
+_READ_INSTRUCTIONS = {Instruction.PING, Instruction.READ, Instruction.SYNC_READ, Instruction.BULK_READ}
+_CURRENT_LIMITED_MODES = {0, 5}
+
+
+class EmulatedServo:
+    """One XM430-W350: its control table memory and the rules it enforces. Not thread-safe; the bus locks it."""
+
+    def __init__(self, servo_id: int, *, model_number: int = xm430.MODEL_NUMBER_XM430_W350, firmware_version: int = 52):
+        """A fresh servo with ID ``servo_id`` (defaults like a new XM430, baud register 3 as on the LEGATO)."""
+        self.memory = xm430.default_table()
+        self._put("id", servo_id)
+        self._put("model_number", model_number)
+        self._put("firmware_version", firmware_version)
+        self.answering = True
+        self.last_instruction_s = 0.0
+        self.position_counts = float(self.get("present_position"))
+
+    @property
+    def servo_id(self) -> int:
+        """The servo's current ID (register 7)."""
+        return self.get("id")
+
+    def get(self, name: str) -> int:
+        """A register's raw value."""
+        reg = xm430.register(name)
+        return int.from_bytes(self.memory[reg.address : reg.end], "little", signed=reg.signed)
+
+    def _put(self, name: str, value: int) -> None:
+        reg = xm430.register(name)
+        self.memory[reg.address : reg.end] = reg.encode(value)
+
+    def set(self, name: str, value: int) -> None:
+        """Set a register's raw value, bypassing every access rule (for couplings and tests)."""
+        self._put(name, value)
+        if name == "present_position":
+            self.position_counts = float(value)
+
+    @property
+    def flags(self) -> StatusFlags:
+        """The ERR byte this servo puts in a successful status (the Alert bit when a hardware error is latched)."""
+        return StatusFlags(alert=self.get("hardware_error_status") != 0)
+
+    @property
+    def watchdog_expired(self) -> bool:
+        """Whether the Bus Watchdog has expired (register 98 reads -1) and goal writes are refused."""
+        return self.get("bus_watchdog") == xm430.BUS_WATCHDOG_EXPIRED
+
+    def read(self, address: int, length: int) -> tuple[ResultError, bytes]:
+        """The result of a READ: the bytes, or an error and no bytes."""
+        if length <= 0:
+            return ResultError.DATA_LENGTH, b""
+        if address < 0 or address + length > xm430.TABLE_SIZE:
+            return ResultError.ACCESS, b""
+        return ResultError.NONE, bytes(self.memory[address : address + length])
+
+    def write(self, address: int, data: bytes, now_s: float) -> ResultError:
+        """Carry out a WRITE as the servo does (all of it or nothing), returning the result to report."""
+        if not data:
+            return ResultError.DATA_LENGTH
+        end = address + len(data)
+        if address < 0 or end > xm430.TABLE_SIZE:
+            return ResultError.ACCESS
+        registers = xm430.registers_overlapping(address, len(data))
+        if not registers:
+            return ResultError.ACCESS
+        if any(reg.address < address or reg.end > end for reg in registers):
+            return ResultError.DATA_LENGTH
+        if any(not reg.writable for reg in registers):
+            return ResultError.ACCESS
+        if self.get("torque_enable") and any(reg.area == "eeprom" for reg in registers):
+            return ResultError.ACCESS
+        values = {reg.name: reg.decode(data[reg.address - address : reg.end - address]) for reg in registers}
+        result = self._check_values(values)
+        if result is not ResultError.NONE:
+            return result
+        torque_was_on = self.get("torque_enable")
+        for name, value in values.items():
+            self._put(name, value)
+        if "torque_enable" in values and values["torque_enable"] and not torque_was_on:
+            self._put("goal_position", self.get("present_position"))
+            self.last_instruction_s = now_s
+        if "bus_watchdog" in values:
+            self.last_instruction_s = now_s
+        return ResultError.NONE
+
+    def _check_values(self, values: dict[str, int]) -> ResultError:
+        if self.watchdog_expired and xm430.GOAL_REGISTERS & values.keys():
+            return ResultError.DATA_RANGE
+        for name, value in values.items():
+            if not xm430.register(name).in_range(value):
+                return ResultError.DATA_RANGE
+        if "operating_mode" in values and values["operating_mode"] not in xm430.OPERATING_MODES:
+            return ResultError.DATA_RANGE
+
+        def limit(name: str) -> int:
+            return values.get(name, self.get(name))
+
+        if "goal_current" in values and abs(values["goal_current"]) > limit("current_limit"):
+            return ResultError.DATA_LIMIT
+        if "goal_velocity" in values and abs(values["goal_velocity"]) > limit("velocity_limit"):
+            return ResultError.DATA_LIMIT
+        if "goal_position" in values and limit("operating_mode") == 3:
+            if not limit("min_position_limit") <= values["goal_position"] <= limit("max_position_limit"):
+                return ResultError.DATA_LIMIT
+        if values.get("torque_enable") and self.get("hardware_error_status"):
+            return ResultError.RESULT_FAIL  # torque stays off until a REBOOT
+        return ResultError.NONE
+
+    def reboot(self, now_s: float) -> None:
+        """REBOOT: clear the hardware error, RAM back to its defaults (torque off); EEPROM and the shaft stay."""
+        present = {name: self.get(name) for name in ("present_position", "present_input_voltage")}
+        for reg in xm430.CONTROL_TABLE.values():
+            if reg.area == "ram":
+                self.memory[reg.address : reg.end] = reg.encode(reg.default)
+        for name, value in present.items():
+            self._put(name, value)
+        self._put("goal_position", present["present_position"])
+        self._put("goal_current", self.get("current_limit"))
+        self.last_instruction_s = now_s
+
+    def hardware_fault(self, bits: Iterable[str]) -> None:
+        """Latch a hardware error: Hardware Error Status set, torque off, Alert in every status until REBOOT."""
+        self._put("hardware_error_status", self.get("hardware_error_status") | xm430.encode_hardware_error(bits))
+        self._put("torque_enable", 0)
+        self._stop_here()
+
+    def _stop_here(self) -> None:
+        self._put("goal_position", self.get("present_position"))
+        self._put("goal_velocity", 0)
+        self._put("present_velocity", 0)
+        self._put("moving", 0)
+
+    def check_watchdog(self, now_s: float) -> None:
+        """Expire the Bus Watchdog when armed, torque on, and no instruction came within its period."""
+        units = self.get("bus_watchdog")
+        if units <= 0 or not self.get("torque_enable"):
+            return
+        if now_s - self.last_instruction_s > units * xm430.BUS_WATCHDOG_UNIT_MS / 1000.0:
+            self._put("bus_watchdog", xm430.BUS_WATCHDOG_EXPIRED)
+            self._stop_here()
+
+    def move(self, dt_s: float) -> None:
+        """Kinematic physics: Present Position toward Goal Position at Profile Velocity for ``dt_s`` seconds."""
+        if dt_s <= 0:
+            return
+        torque = self.get("torque_enable") and not self.get("hardware_error_status")
+        goal = self.get("goal_position")
+        speed_units = self.get("profile_velocity") or self.get("velocity_limit")
+        speed_counts_s = speed_units * xm430.VELOCITY_UNIT_RPM / 60.0 * xm430.COUNTS_PER_REVOLUTION
+        delta = goal - self.position_counts
+        if not torque or delta == 0:
+            self._put("present_velocity", 0)
+            self._put("moving", 0)
+            self._put("present_current", NO_LOAD_CURRENT_UNITS if torque else 0)
+            return
+        step = min(abs(delta), speed_counts_s * dt_s)
+        direction = 1 if delta > 0 else -1
+        self.position_counts += direction * step
+        if abs(goal - self.position_counts) < 1e-9:
+            self.position_counts = float(goal)
+        self._put("present_position", round(self.position_counts))
+        still_moving = abs(goal - self.position_counts) > self.get("moving_threshold")
+        self._put("moving", 1 if still_moving else 0)
+        velocity_units = round(direction * step / dt_s / xm430.COUNTS_PER_REVOLUTION * 60.0 / xm430.VELOCITY_UNIT_RPM)
+        self._put("present_velocity", velocity_units)
+        current = direction * MOVING_CURRENT_UNITS if step > 0 else NO_LOAD_CURRENT_UNITS
+        if self.get("operating_mode") in _CURRENT_LIMITED_MODES:
+            ceiling = abs(self.get("goal_current"))
+            current = max(-ceiling, min(ceiling, current))
+        self._put("present_current", current)
+
+
+class DynamixelBusEmulator:
+    """A bus of emulated servos served by a thread on a pseudo-terminal; :attr:`port` is what a driver opens."""
+
+    def __init__(
+        self,
+        servo_ids: Sequence[int] = (1, 2),
+        *,
+        link: str | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        physics: Physics = "kinematic",
+        seed: int = 0,
+        poll_s: float = 0.002,
+    ) -> None:
+        """Servos with ``servo_ids`` on a new pseudo-terminal (a symbolic link to it at ``link``, if given).
+
+        ``clock`` (seconds) drives the kinematic physics and the Bus Watchdog; ``seed`` the random fault injection;
+        ``poll_s`` how often the thread wakes with no traffic (for the watchdog and the physics).
+        """
+        if physics not in ("kinematic", "external"):
+            raise ConfigurationError(f"physics must be 'kinematic' or 'external', not {physics!r}")
+        if len(set(servo_ids)) != len(servo_ids) or not all(0 <= i <= 252 for i in servo_ids):
+            raise ConfigurationError(f"servo IDs must be distinct and 0..252, got {list(servo_ids)}")
+        self.physics: Physics = physics
+        self._clock = clock
+        self._poll_s = poll_s
+        self._lock = threading.RLock()
+        self._random = random.Random(seed)
+        now = clock()
+        self._servos: dict[int, EmulatedServo] = {}
+        for servo_id in servo_ids:
+            servo = EmulatedServo(servo_id)
+            servo.last_instruction_s = now
+            self._servos[servo_id] = servo
+        self._last_update_s = now
+        self._decoder = PacketDecoder()
+        self._pty = PseudoTerminal(link)
+        self.port: str = self._pty.port
+        self.link: str | None = str(self._pty.link) if self._pty.link is not None else None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        # fault injection
+        self._drop_probability = 0.0
+        self._drop_next_bytes = 0
+        self._drop_next_replies = 0
+        self._corrupt_probability = 0.0
+        self._corrupt_next_replies = 0
+        self._corrupt_offset: int | None = None
+        self._reply_delay_s = 0.0
+        # counters
+        self._counts: dict[str, int] = {
+            "instructions": 0,
+            "replies": 0,
+            "replies_dropped": 0,
+            "replies_corrupted": 0,
+            "reply_bytes_dropped": 0,
+            "status_packets_ignored": 0,
+            "sync_writes": 0,
+            "sync_reads": 0,
+            "refused_writes": 0,
+        }
+        self._by_instruction: dict[str, int] = {}
+
+    # ------------------------------------------------------------------------------------------ lifecycle
+
+    def start(self) -> "DynamixelBusEmulator":
+        """Start serving (idempotent); returns self."""
+        if self._closed:
+            raise ConfigurationError("this emulator is closed; make a new one")
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._serve, name=f"dynamixel-emulator {self.port}", daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop the thread and close the pseudo-terminal (and its link). Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self._pty.close()
+
+    def __enter__(self) -> "DynamixelBusEmulator":
+        return self.start()
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------------- coupling API
+
+    @property
+    def servo_ids(self) -> list[int]:
+        """The IDs on the bus, in order."""
+        with self._lock:
+            return sorted(self._servos)
+
+    def servo(self, servo_id: int) -> EmulatedServo:
+        """The emulated servo with ``servo_id`` (for tests; hold no reference across threads without the lock)."""
+        with self._lock:
+            return self._get_servo(servo_id)
+
+    def _get_servo(self, servo_id: int) -> EmulatedServo:
+        try:
+            return self._servos[servo_id]
+        except KeyError:
+            raise ConfigurationError(f"no emulated servo {servo_id}; the bus has {sorted(self._servos)}") from None
+
+    def register(self, servo_id: int, name: str) -> int:
+        """The raw value of register ``name`` of servo ``servo_id`` (thread-safe; advances watchdog and physics)."""
+        with self._lock:
+            self._advance(self._clock())
+            return self._get_servo(servo_id).get(name)
+
+    def set_register(self, servo_id: int, name: str, value: int) -> None:
+        """Set register ``name`` of servo ``servo_id`` to a raw value, bypassing access rules (thread-safe).
+
+        For a coupling writing present_position, present_velocity, present_current, present_temperature, ...
+        """
+        with self._lock:
+            self._get_servo(servo_id).set(name, int(value))
+
+    # ----------------------------------------------------------------------------------- fault injection
+
+    def inject_drop(
+        self,
+        probability: float | None = None,
+        *,
+        next_n_bytes: int | None = None,
+        next_n_replies: int | None = None,
+    ) -> None:
+        """Lose replies: each with ``probability``, and/or the next ``next_n_bytes`` reply bytes, and/or the next
+        ``next_n_replies`` whole replies. ``inject_drop(0)`` turns the random drop off."""
+        with self._lock:
+            if probability is not None:
+                self._drop_probability = _probability(probability)
+            if next_n_bytes is not None:
+                self._drop_next_bytes = max(0, int(next_n_bytes))
+            if next_n_replies is not None:
+                self._drop_next_replies = max(0, int(next_n_replies))
+
+    def inject_corruption(
+        self, probability: float | None = None, *, next_n_replies: int | None = None, offset: int | None = None
+    ) -> None:
+        """Flip one byte (XOR 0xFF) in replies: each with ``probability`` and/or the next ``next_n_replies``.
+
+        ``offset`` chooses the byte (negative counts from the end: -1 is the CRC's high byte); None picks one at
+        random (which may hit the header, so the reply is then lost rather than failing its CRC).
+        """
+        with self._lock:
+            if probability is not None:
+                self._corrupt_probability = _probability(probability)
+            if next_n_replies is not None:
+                self._corrupt_next_replies = max(0, int(next_n_replies))
+            self._corrupt_offset = offset
+
+    def stop_answering(self, servo_id: int | None = None, silent: bool = True) -> None:
+        """Make one servo (or all, with None) stop answering (``silent`` True) or answer again (False)."""
+        with self._lock:
+            targets = self._servos.values() if servo_id is None else [self._get_servo(servo_id)]
+            for servo in targets:
+                servo.answering = not silent
+
+    def hardware_fault(self, servo_id: int, bits: Sequence[str] = ("overload",)) -> None:
+        """Latch a hardware error in a servo (torque drops, Alert in every status, torque refused until REBOOT)."""
+        with self._lock:
+            self._get_servo(servo_id).hardware_fault(bits)
+
+    def delay_replies(self, seconds: float) -> None:
+        """Wait ``seconds`` before sending each reply (0 for none)."""
+        with self._lock:
+            self._reply_delay_s = max(0.0, float(seconds))
+
+    def clear_faults(self) -> None:
+        """Undo every injection except latched hardware errors (those need a REBOOT, as on the servo)."""
+        with self._lock:
+            self._drop_probability = self._corrupt_probability = 0.0
+            self._drop_next_bytes = self._drop_next_replies = self._corrupt_next_replies = 0
+            self._corrupt_offset = None
+            self._reply_delay_s = 0.0
+            for servo in self._servos.values():
+                servo.answering = True
+
+    def stats(self) -> dict[str, int]:
+        """Counters of what was served: instructions, replies, dropped and corrupted replies, decoder drops,
+        and per instruction (``instruction_ping``, ``instruction_sync_read``, ...)."""
+        with self._lock:
+            counts = dict(self._counts)
+            counts["decoder_dropped_bytes"] = self._decoder.dropped_bytes
+            counts["decoder_crc_errors"] = self._decoder.crc_errors
+            counts.update({f"instruction_{name}": n for name, n in self._by_instruction.items()})
+            return counts
+
+    # ------------------------------------------------------------------------------------------ serving
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            data = self._pty.read(4096, timeout_s=self._poll_s)
+            with self._lock:
+                now = self._clock()
+                self._advance(now)
+                packets = self._decoder.feed(data) if data else []
+            for packet in packets:
+                with self._lock:
+                    replies = self._handle(packet, self._clock())
+                    wire = self._apply_reply_faults(replies)
+                    delay = self._reply_delay_s
+                if wire:
+                    if delay:
+                        time.sleep(delay)
+                    try:
+                        self._pty.write(wire)
+                    except OSError as error:  # the pty is closing
+                        _log.debug("emulator write failed: %s", error)
+
+    def _advance(self, now_s: float) -> None:
+        dt = now_s - self._last_update_s
+        self._last_update_s = max(self._last_update_s, now_s)
+        for servo in self._servos.values():
+            servo.check_watchdog(now_s)
+            if self.physics == "kinematic":
+                servo.move(dt)
+
+    def _handle(self, packet: object, now_s: float) -> list[StatusPacket]:
+        if isinstance(packet, StatusPacket):
+            self._counts["status_packets_ignored"] += 1
+            return []
+        assert isinstance(packet, InstructionPacket)
+        self._counts["instructions"] += 1
+        try:
+            name = Instruction(packet.instruction).name.lower()
+        except ValueError:
+            name = f"0x{packet.instruction:02x}"
+        self._by_instruction[name] = self._by_instruction.get(name, 0) + 1
+        broadcast = packet.servo_id == BROADCAST_ID
+        for servo in self._servos.values():
+            if servo.answering and (broadcast or servo.servo_id == packet.servo_id):
+                servo.last_instruction_s = now_s
+        if not broadcast and packet.servo_id not in self._servos:
+            return []
+        try:
+            return self._dispatch(packet, broadcast, now_s)
+        except ProtocolError as error:
+            _log.debug("emulator: malformed %s: %s", name, error)
+            if broadcast:
+                return []
+            return self._reply(self._servos[packet.servo_id], packet.instruction, ResultError.DATA_LENGTH)
+
+    def _dispatch(self, packet: InstructionPacket, broadcast: bool, now_s: float) -> list[StatusPacket]:
+        instruction = packet.instruction
+        if instruction == Instruction.PING:
+            targets = sorted(self._servos) if broadcast else [packet.servo_id]
+            replies = []
+            for servo_id in targets:
+                servo = self._servos[servo_id]
+                params = servo.get("model_number").to_bytes(2, "little") + bytes([servo.get("firmware_version")])
+                replies += self._reply(servo, instruction, ResultError.NONE, params)
+            return replies
+        if instruction == Instruction.READ:
+            if broadcast:
+                return []
+            return self._serve_reads([parse_read(packet)])
+        if instruction == Instruction.WRITE:
+            request = parse_write(packet)
+            if broadcast:
+                for servo in list(self._servos.values()):
+                    self._write(servo, WriteRequest(servo.servo_id, request.address, request.data), now_s)
+                return []
+            servo = self._servos[packet.servo_id]
+            result = self._write(servo, request, now_s)
+            return self._reply(servo, instruction, result)
+        if instruction == Instruction.REBOOT:
+            targets = list(self._servos.values()) if broadcast else [self._servos[packet.servo_id]]
+            replies = [] if broadcast else self._reply(targets[0], instruction, ResultError.NONE)
+            for servo in targets:
+                if servo.answering:
+                    servo.reboot(now_s)
+            return replies
+        if instruction in (Instruction.SYNC_READ, Instruction.BULK_READ) and broadcast:
+            self._counts["sync_reads"] += 1
+            parse = parse_sync_read if instruction == Instruction.SYNC_READ else parse_bulk_read
+            return self._serve_reads(parse(packet), instruction)
+        if instruction in (Instruction.SYNC_WRITE, Instruction.BULK_WRITE) and broadcast:
+            self._counts["sync_writes"] += 1
+            parse_writes = parse_sync_write if instruction == Instruction.SYNC_WRITE else parse_bulk_write
+            for request in parse_writes(packet):
+                servo = self._servos.get(request.servo_id)
+                if servo is not None and servo.answering:
+                    self._write(servo, request, now_s)
+            return []
+        if broadcast:
+            return []
+        return self._reply(self._servos[packet.servo_id], instruction, ResultError.INSTRUCTION)
+
+    def _serve_reads(self, requests: list[ReadRequest], instruction: int = Instruction.READ) -> list[StatusPacket]:
+        replies = []
+        for request in requests:
+            servo = self._servos.get(request.servo_id)
+            if servo is None:
+                continue
+            result, data = servo.read(request.address, request.length)
+            replies += self._reply(servo, instruction, result, data)
+        return replies
+
+    def _write(self, servo: EmulatedServo, request: WriteRequest, now_s: float) -> ResultError:
+        if not servo.answering:
+            return ResultError.NONE  # a servo that does not hear does not write either
+        old_id = servo.servo_id
+        result = servo.write(request.address, request.data, now_s)
+        if result is not ResultError.NONE:
+            self._counts["refused_writes"] += 1
+        elif servo.servo_id != old_id:
+            del self._servos[old_id]
+            self._servos[servo.servo_id] = servo
+        return result
+
+    def _reply(
+        self, servo: EmulatedServo, instruction: int, result: ResultError, params: bytes = b""
+    ) -> list[StatusPacket]:
+        if not servo.answering:
+            return []
+        level = servo.get("status_return_level")
+        if level == 0 and instruction != Instruction.PING:
+            return []
+        if level == 1 and instruction not in _READ_INSTRUCTIONS:
+            return []
+        flags = StatusFlags(alert=servo.flags.alert, result=result)
+        return [StatusPacket(servo.servo_id, flags, params if result is ResultError.NONE else b"")]
+
+    def _apply_reply_faults(self, replies: list[StatusPacket]) -> bytes:
+        wire = bytearray()
+        for reply in replies:
+            data = bytearray(reply.encode())
+            self._counts["replies"] += 1
+            if self._drop_next_replies:
+                self._drop_next_replies -= 1
+                self._counts["replies_dropped"] += 1
+                continue
+            if self._drop_probability and self._random.random() < self._drop_probability:
+                self._counts["replies_dropped"] += 1
+                continue
+            corrupt = False
+            if self._corrupt_next_replies:
+                self._corrupt_next_replies -= 1
+                corrupt = True
+            elif self._corrupt_probability and self._random.random() < self._corrupt_probability:
+                corrupt = True
+            if corrupt:
+                index = self._corrupt_offset if self._corrupt_offset is not None else self._random.randrange(len(data))
+                data[index] ^= 0xFF
+                self._counts["replies_corrupted"] += 1
+            if self._drop_next_bytes:
+                cut = min(self._drop_next_bytes, len(data))
+                self._drop_next_bytes -= cut
+                self._counts["reply_bytes_dropped"] += cut
+                del data[:cut]
+            wire += data
+        return bytes(wire)
+
+
+def _probability(value: float) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0 or math.isnan(value):
+        raise ConfigurationError(f"a probability must be within 0..1, got {value}")
+    return value
+
+
+def serve_gripper_emulator(
+    link: str,
+    servo_ids: Sequence[int] = (1, 2),
+    stop_event: threading.Event | None = None,
+    *,
+    physics: Physics = "kinematic",
+    on_ready: Callable[[DynamixelBusEmulator], None] | None = None,
+) -> dict[str, int]:
+    """Serve an emulated LEGATO servo bus at the symbolic link ``link`` until Ctrl-C or ``stop_event`` is set.
+
+    ``on_ready(emulator)`` is called once it serves (to print the port, say). Returns the emulator's stats. The
+    link is removed on return; a ``link`` path that exists and is not a link is a ConfigurationError.
+    """
+    stop = stop_event or threading.Event()
+    with DynamixelBusEmulator(servo_ids, link=link, physics=physics) as emulator:
+        _log.info("emulated Dynamixel bus (IDs %s) on %s, linked at %s", list(servo_ids), emulator.port, link)
+        if on_ready is not None:
+            on_ready(emulator)
+        try:
+            while not stop.wait(0.2):
+                pass
+        except KeyboardInterrupt:
+            _log.info("emulator stopped by Ctrl-C")
+        return emulator.stats()
