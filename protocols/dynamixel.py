@@ -483,6 +483,20 @@ class PacketDecoder:
         """Bytes held back, waiting for the rest of a packet."""
         return len(self._buffer)
 
+    def bytes_missing(self, minimum_frame: int = 11) -> int:
+        """How many more bytes at least complete the packet held back (a reader can ask for exactly that many).
+
+        Once its LEN has arrived that is exact; before, ``minimum_frame`` (a status packet is at least 11 bytes)
+        bounds it. 0 when nothing is held back.
+        """
+        pending = len(self._buffer)
+        if pending == 0:
+            return 0
+        if pending < _HEADER_AND_LENGTH:
+            return max(1, minimum_frame - pending)
+        total = _HEADER_AND_LENGTH + (self._buffer[5] | self._buffer[6] << 8)
+        return max(1, total - pending)
+
     def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
         """Take the next bytes of the stream; return the packets they complete, in order."""
         buffer = self._buffer
