@@ -240,11 +240,12 @@ class EmulatedServo:
         if abs(goal - self.position_counts) < 1e-9:
             self.position_counts = float(goal)
         self._put("present_position", round(self.position_counts))
+        arrived = self.position_counts == goal
         still_moving = abs(goal - self.position_counts) > self.get("moving_threshold")
         self._put("moving", 1 if still_moving else 0)
         velocity_units = round(direction * step / dt_s / xm430.COUNTS_PER_REVOLUTION * 60.0 / xm430.VELOCITY_UNIT_RPM)
-        self._put("present_velocity", velocity_units)
-        current = direction * MOVING_CURRENT_UNITS if step > 0 else NO_LOAD_CURRENT_UNITS
+        self._put("present_velocity", 0 if arrived else velocity_units)
+        current = NO_LOAD_CURRENT_UNITS if arrived else direction * MOVING_CURRENT_UNITS
         if self.get("operating_mode") in _CURRENT_LIMITED_MODES:
             ceiling = abs(self.get("goal_current"))
             current = max(-ceiling, min(ceiling, current))
