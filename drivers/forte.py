@@ -1,0 +1,226 @@
+"""FORTE tactile fingers over USB serial: the ESP32-S3's 2 kHz line stream, parsed, filtered and calibrated.
+
+A reader thread reads the port as fast as the board sends, parses its lines (:mod:`forcepool.protocols.forte`) and
+feeds the shared finger pipeline (:mod:`forcepool.drivers.tactile_pipeline`: baseline, 11-sample median,
+calibration, the band-power slip detector). :meth:`ForteFingers.read` returns the latest sample and raises a
+DeviceTimeoutError when no valid line came for ``stale_timeout_s`` (0.1 s) of wall time, so a stuck port is
+reported within about 100 ms instead of served as stale data. A reader failure (the port vanished on replug)
+surfaces as a DeviceError on the next call.
+
+Opening: the ESP32 resets when the port opens (its boot banner, then partial lines); the driver flushes the input,
+lets the parser drop whatever does not parse, and waits up to ``open_timeout_s`` for the first valid line.
+
+Rig file::
+
+    [tactile]
+    backend = "forte"
+    port = "/dev/serial/by-id/usb-Espressif_USB_JTAG_serial_debug_unit_...-if00"   # not /dev/ttyACM0: it renumbers
+    calibration = "fingers-calibration.json"   # from collect calibrate fingers
+    # baud = 2000000, rtscts = true, stale_timeout_s = 0.1, smoothing = "none", slip_threshold = 2.0, ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import serial
+
+from forcepool.drivers.finger_calibration import FingerCalibration
+from forcepool.drivers.interfaces import DeviceInfo
+from forcepool.drivers.serial_port import open_serial
+from forcepool.drivers.tactile_pipeline import PipelineSettings, StreamingTactileSensor, TactilePipeline
+from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.protocols.forte import ForteLineParser
+
+_log = logging.getLogger(__name__)
+
+WHAT = "FORTE fingers"
+STALE_HINT = (
+    "the FORTE stream stopped: replug the fingers' USB cable, check the port (name it by /dev/serial/by-id/... in "
+    "the rig file) and that no other program reads it"
+)
+OPEN_HINT = (
+    "no valid FORTE line arrived: check the port is the FORTE board (not the gripper's), that its firmware streams, "
+    "and replug it; the ESP32 resets on open and needs a moment to boot"
+)
+READ_TIMEOUT_S = 0.02
+READ_CHUNK_BYTES = 4096
+
+
+@dataclass(frozen=True)
+class ForteSettings:
+    """The keys of the ``[tactile]`` table with ``backend = "forte"``.
+
+    port: a pyserial URL (``/dev/serial/by-id/...`` recommended; an emulator's ``/dev/pts/N``). baud: nominal on
+    the ESP32's native USB (2 000 000). rtscts: hardware flow control. calibration: the path of the calibration
+    file (already resolved against the rig file), or None for raw channel sums. stale_timeout_s: how long without
+    a valid line before read() raises. open_timeout_s: how long open waits for the first valid line. pipeline:
+    the pipeline and slip detector settings (given flat: ``smoothing``, ``slip_threshold``, ...).
+    """
+
+    port: str
+    baud: int = 2_000_000
+    rtscts: bool = True
+    calibration: str | None = None
+    stale_timeout_s: float = 0.1
+    open_timeout_s: float = 3.0
+    pipeline: PipelineSettings = field(default_factory=PipelineSettings)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.port, str) or not self.port:
+            raise ConfigurationError(f"{WHAT}: port must be a device path or pyserial URL, got {self.port!r}")
+        if not isinstance(self.baud, int) or isinstance(self.baud, bool) or self.baud <= 0:
+            raise ConfigurationError(f"{WHAT}: baud must be a positive whole number, got {self.baud!r}")
+        if not isinstance(self.rtscts, bool):
+            raise ConfigurationError(f"{WHAT}: rtscts must be true or false, got {self.rtscts!r}")
+        for name in ("stale_timeout_s", "open_timeout_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
+                raise ConfigurationError(f"{WHAT}: {name} must be a positive number of seconds, got {value!r}")
+
+    @classmethod
+    def known_keys(cls) -> tuple[str, ...]:
+        """Every key a ``[tactile]`` table may set for this backend."""
+        own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "pipeline")
+        return own + PipelineSettings.field_names()
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any]) -> "ForteSettings":
+        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
+        return _settings_from(cls, settings, WHAT)
+
+
+def _settings_from(cls: Any, settings: Mapping[str, Any], what: str) -> Any:
+    """Split a flat mapping into a settings dataclass's own fields and its pipeline settings (shared with CAN)."""
+    known = cls.known_keys()
+    unknown = [key for key in settings if key not in known]
+    if unknown:
+        raise ConfigurationError(
+            f"{what}: unknown setting {unknown[0]!r}; known settings: {', '.join(known)}",
+            hint="check the spelling in the [tactile] table of the rig file",
+        )
+    pipeline_names = set(PipelineSettings.field_names())
+    own = {key: value for key, value in settings.items() if key not in pipeline_names}
+    flat = {key: value for key, value in settings.items() if key in pipeline_names}
+    try:
+        pipeline = PipelineSettings.from_mapping(flat)
+    except ConfigurationError as error:
+        raise ConfigurationError(f"{what}: {error}", hint=error.hint) from None
+    except TypeError as error:
+        raise ConfigurationError(f"{what}: {error}") from None
+    if "calibration" in own and own["calibration"] is not None:
+        own["calibration"] = str(own["calibration"])
+    try:
+        return cls(**own, pipeline=pipeline)
+    except TypeError as error:
+        raise ConfigurationError(f"{what}: {error}") from None
+
+
+def resolve_calibration(path: str | None, calibration: FingerCalibration | None, what: str) -> FingerCalibration:
+    """The calibration object given, else the file named, else the uncalibrated stand-in (with a warning)."""
+    if calibration is not None:
+        return calibration
+    if path is not None:
+        return FingerCalibration.load(Path(path))
+    _log.warning("%s: no calibration file: forces are raw channel sums, not newtons", what)
+    return FingerCalibration.uncalibrated()
+
+
+class ForteFingers(StreamingTactileSensor):
+    """The FORTE fingers on one serial port (see the module docstring). Open with :func:`open_forte_fingers`."""
+
+    what = WHAT
+    stale_hint = STALE_HINT
+
+    def __init__(
+        self,
+        settings: ForteSettings,
+        *,
+        clock: Callable[[], float] | None = None,
+        calibration: FingerCalibration | None = None,
+    ) -> None:
+        self.settings = settings
+        self.calibration = resolve_calibration(settings.calibration, calibration, WHAT)
+        super().__init__(
+            TactilePipeline(self.calibration, settings.pipeline), stale_timeout_s=settings.stale_timeout_s, clock=clock
+        )
+        self.parser = ForteLineParser()
+        self._port = open_serial(
+            settings.port, settings.baud, timeout_s=READ_TIMEOUT_S, what=WHAT, rtscts=settings.rtscts
+        )
+        try:
+            # Whatever the port buffered before the board's reset is stale or partial.
+            self._port.reset_input_buffer()
+            self._start_reader("forte-reader")
+            self.wait_for_first_sample(settings.open_timeout_s, OPEN_HINT)
+        except BaseException:
+            self.shutdown()
+            raise
+
+    def _receive(self) -> None:
+        port = self._port
+        try:
+            waiting = port.in_waiting
+            data = port.read(min(max(1, waiting), READ_CHUNK_BYTES))
+        except (serial.SerialException, OSError, TypeError, AttributeError) as error:
+            # TypeError/AttributeError: pyserial's read on a port closed under it (fd None).
+            raise DeviceError(f"reading {self.settings.port} failed: {error}", hint=STALE_HINT) from error
+        if not data:
+            return
+        parser = self.parser
+        parsed_before, dropped_before = parser.lines_parsed, parser.lines_dropped
+        rows = parser.feed(data)
+        self._accept(rows, parser.lines_parsed - parsed_before, parser.lines_dropped - dropped_before)
+
+    def _close_transport(self) -> None:
+        try:
+            self._port.close()
+        except (serial.SerialException, OSError) as error:
+            _log.debug("%s: closing %s: %s", WHAT, self.settings.port, error)
+
+    def stats(self) -> dict[str, float | int | str]:
+        """samples, dropped_lines, rate_hz, last_error, and the dropped lines by reason (dropped_<reason>)."""
+        stats = super().stats()
+        with self._lock:
+            for reason, count in self.parser.dropped_by_reason.items():
+                stats[f"dropped_{reason}"] = count
+        return stats
+
+    def info(self) -> DeviceInfo:
+        """The fingers' port, calibration and pipeline settings."""
+        s = self.settings
+        p = s.pipeline
+        return DeviceInfo(
+            kind="tactile",
+            backend="forte",
+            model="FORTE fingers (ESP32-S3, 6 x ELVR-L01D)",
+            details={
+                "port": s.port,
+                "baud": str(s.baud),
+                "calibration": s.calibration or self.calibration.source or "given",
+                "calibration_fitted_at": self.calibration.fitted_at,
+                "smoothing": p.smoothing,
+                "slip_detrend": p.slip_detrend,
+                "slip_threshold": str(p.slip_threshold),
+                "stale_timeout_s": str(s.stale_timeout_s),
+            },
+        )
+
+
+def open_forte_fingers(
+    *,
+    clock: Callable[[], float] | None = None,
+    calibration: FingerCalibration | None = None,
+    **settings: Any,
+) -> ForteFingers:
+    """Open FORTE fingers from rig-file settings (see :class:`ForteSettings`).
+
+    ``clock`` timestamps the samples (default time.monotonic; the emulated rig passes its simulated clock);
+    ``calibration`` may be given as an object instead of the ``calibration`` path setting.
+    """
+    return ForteFingers(ForteSettings.from_settings(settings), clock=clock, calibration=calibration)
