@@ -25,7 +25,6 @@ import dataclasses
 import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import serial
@@ -33,7 +32,13 @@ import serial
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import DeviceInfo
 from forcepool.drivers.serial_port import open_serial
-from forcepool.drivers.tactile_pipeline import PipelineSettings, StreamingTactileSensor, TactilePipeline
+from forcepool.drivers.tactile_pipeline import (
+    PipelineSettings,
+    StreamingTactileSensor,
+    TactilePipeline,
+    resolve_calibration,
+    settings_from_mapping,
+)
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.protocols.forte import ForteLineParser
 
@@ -92,43 +97,7 @@ class ForteSettings:
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> "ForteSettings":
         """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
-        return _settings_from(cls, settings, WHAT)
-
-
-def _settings_from(cls: Any, settings: Mapping[str, Any], what: str) -> Any:
-    """Split a flat mapping into a settings dataclass's own fields and its pipeline settings (shared with CAN)."""
-    known = cls.known_keys()
-    unknown = [key for key in settings if key not in known]
-    if unknown:
-        raise ConfigurationError(
-            f"{what}: unknown setting {unknown[0]!r}; known settings: {', '.join(known)}",
-            hint="check the spelling in the [tactile] table of the rig file",
-        )
-    pipeline_names = set(PipelineSettings.field_names())
-    own = {key: value for key, value in settings.items() if key not in pipeline_names}
-    flat = {key: value for key, value in settings.items() if key in pipeline_names}
-    try:
-        pipeline = PipelineSettings.from_mapping(flat)
-    except ConfigurationError as error:
-        raise ConfigurationError(f"{what}: {error}", hint=error.hint) from None
-    except TypeError as error:
-        raise ConfigurationError(f"{what}: {error}") from None
-    if "calibration" in own and own["calibration"] is not None:
-        own["calibration"] = str(own["calibration"])
-    try:
-        return cls(**own, pipeline=pipeline)
-    except TypeError as error:
-        raise ConfigurationError(f"{what}: {error}") from None
-
-
-def resolve_calibration(path: str | None, calibration: FingerCalibration | None, what: str) -> FingerCalibration:
-    """The calibration object given, else the file named, else the uncalibrated stand-in (with a warning)."""
-    if calibration is not None:
-        return calibration
-    if path is not None:
-        return FingerCalibration.load(Path(path))
-    _log.warning("%s: no calibration file: forces are raw channel sums, not newtons", what)
-    return FingerCalibration.uncalibrated()
+        return settings_from_mapping(cls, settings, WHAT)
 
 
 class ForteFingers(StreamingTactileSensor):

@@ -22,6 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -502,6 +503,46 @@ class TactilePipeline:
         if len(recent) < 2 or span <= 0:
             return 0.0
         return (len(recent) - 1) / span
+
+
+def settings_from_mapping(cls: Any, settings: Mapping[str, Any], what: str) -> Any:
+    """A driver's settings dataclass from a flat mapping: its own fields, and the pipeline's by their names.
+
+    ``cls`` has ``known_keys()`` and a ``pipeline`` field; an unknown key is a ConfigurationError naming it and
+    listing the known ones.
+    """
+    known = cls.known_keys()
+    unknown = [key for key in settings if key not in known]
+    if unknown:
+        raise ConfigurationError(
+            f"{what}: unknown setting {unknown[0]!r}; known settings: {', '.join(known)}",
+            hint="check the spelling in the [tactile] table of the rig file",
+        )
+    pipeline_names = set(PipelineSettings.field_names())
+    own = {key: value for key, value in settings.items() if key not in pipeline_names}
+    flat = {key: value for key, value in settings.items() if key in pipeline_names}
+    try:
+        pipeline = PipelineSettings.from_mapping(flat)
+    except ConfigurationError as error:
+        raise ConfigurationError(f"{what}: {error}", hint=error.hint) from None
+    except TypeError as error:
+        raise ConfigurationError(f"{what}: {error}") from None
+    if "calibration" in own and own["calibration"] is not None:
+        own["calibration"] = str(own["calibration"])
+    try:
+        return cls(**own, pipeline=pipeline)
+    except TypeError as error:
+        raise ConfigurationError(f"{what}: {error}") from None
+
+
+def resolve_calibration(path: str | None, calibration: FingerCalibration | None, what: str) -> FingerCalibration:
+    """The calibration object given, else the file named, else the uncalibrated stand-in (with a warning)."""
+    if calibration is not None:
+        return calibration
+    if path is not None:
+        return FingerCalibration.load(Path(path))
+    _log.warning("%s: no calibration file: forces are raw channel sums, not newtons", what)
+    return FingerCalibration.uncalibrated()
 
 
 class StreamingTactileSensor(TactileSensor):

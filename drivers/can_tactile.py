@@ -1,0 +1,277 @@
+"""Tactile fingers whose six pressure channels arrive as CAN frames (python-can), through the FORTE pipeline.
+
+The same finger pipeline as the serial FORTE driver (:mod:`forcepool.drivers.tactile_pipeline`): baseline, median,
+calibration, slip detector. Only the transport differs: each sample is spread over one frame per channel group,
+``arbitration_ids[i]`` carrying the next ``6 / len(arbitration_ids)`` channels of ``channel_order``, each an
+integer of ``value_bytes`` bytes (``signed``, ``byte_order``), raw value = ``offset + scale * integer``. A sample
+is complete when the frame of the last group arrives (with every group seen at least once). A frame with another
+id is ignored; one of a known id but the wrong length is counted as dropped.
+
+Errors: a bus error (python-can's CanError on receive), a bus-off error frame or a bus in the ERROR state end the
+stream, and the next call raises a DeviceError; other error frames are counted (``bus_errors``). A stream that
+stops is a DeviceTimeoutError after ``stale_timeout_s``, as for FORTE.
+
+Rig file::
+
+    [tactile]
+    backend = "can"
+    interface = "socketcan"
+    channel = "can0"
+    arbitration_ids = [0x100, 0x101]     # left finger's three channels, then the right's
+    value_bytes = 2
+    signed = false
+    byte_order = "little"
+    scale = 0.0001                       # raw units per count
+    calibration = "fingers-calibration.json"
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from forcepool.drivers.finger_calibration import FingerCalibration
+from forcepool.drivers.interfaces import DeviceInfo
+from forcepool.drivers.tactile_pipeline import (
+    PipelineSettings,
+    StreamingTactileSensor,
+    TactilePipeline,
+    resolve_calibration,
+    settings_from_mapping,
+)
+from forcepool.protocols.errors import ConfigurationError, DeviceError
+
+_log = logging.getLogger(__name__)
+
+WHAT = "CAN tactile fingers"
+STALE_HINT = (
+    "the CAN tactile stream stopped: check the bus wiring and termination, the bitrate, and that the sensor is "
+    "powered (ip -details link show can0)"
+)
+OPEN_HINT = "no tactile frame arrived: check the channel, the bitrate and the arbitration ids"
+RECEIVE_TIMEOUT_S = 0.02
+CAN_ERR_BUSOFF = 0x40  # SocketCAN error class bit in an error frame's id
+
+
+@dataclass(frozen=True)
+class CanTactileSettings:
+    """The keys of the ``[tactile]`` table with ``backend = "can"`` (see the module docstring)."""
+
+    interface: str = "socketcan"
+    channel: str = "can0"
+    bitrate: int | None = None
+    arbitration_ids: tuple[int, ...] = (0x100, 0x101)
+    channel_order: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
+    value_bytes: int = 2
+    signed: bool = False
+    byte_order: str = "little"
+    scale: float = 1.0
+    offset: float = 0.0
+    calibration: str | None = None
+    stale_timeout_s: float = 0.1
+    open_timeout_s: float = 3.0
+    pipeline: PipelineSettings = field(default_factory=PipelineSettings)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "arbitration_ids", tuple(self.arbitration_ids))
+        object.__setattr__(self, "channel_order", tuple(self.channel_order))
+
+        def bad(name: str, why: str) -> ConfigurationError:
+            return ConfigurationError(f"{WHAT}: {name} = {getattr(self, name)!r}: {why}")
+
+        ids = self.arbitration_ids
+        if not ids or any(not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < 2**29 for i in ids):
+            raise bad("arbitration_ids", "must be a list of CAN ids (0 .. 2^29 - 1)")
+        if len(set(ids)) != len(ids) or 6 % len(ids):
+            raise bad("arbitration_ids", "must be distinct, 1, 2, 3 or 6 of them (one per group of channels)")
+        if sorted(self.channel_order) != [1, 2, 3, 4, 5, 6]:
+            raise bad("channel_order", "must list channels 1..6 once each, in the order the frames carry them")
+        if self.value_bytes not in (1, 2, 4):
+            raise bad("value_bytes", "must be 1, 2 or 4")
+        if self.frame_bytes > 64:
+            raise bad("value_bytes", f"{self.frame_bytes} bytes per frame do not fit a CAN FD frame")
+        if self.byte_order not in ("little", "big"):
+            raise bad("byte_order", "must be 'little' or 'big'")
+        if not isinstance(self.signed, bool):
+            raise bad("signed", "must be true or false")
+        for name in ("scale", "offset"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)):
+                raise bad(name, "must be a finite number")
+        if self.scale == 0:
+            raise bad("scale", "must not be 0")
+        if not isinstance(self.interface, str) or not isinstance(self.channel, (str, int)):
+            raise ConfigurationError(f"{WHAT}: interface and channel must be names")
+        for name in ("stale_timeout_s", "open_timeout_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
+                raise bad(name, "must be a positive number of seconds")
+
+    @property
+    def channels_per_frame(self) -> int:
+        """How many channels each frame carries."""
+        return 6 // len(self.arbitration_ids)
+
+    @property
+    def frame_bytes(self) -> int:
+        """The data length of each frame."""
+        return self.channels_per_frame * self.value_bytes
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The numpy dtype of one value."""
+        return np.dtype(f"{'<' if self.byte_order == 'little' else '>'}{'i' if self.signed else 'u'}{self.value_bytes}")
+
+    @classmethod
+    def known_keys(cls) -> tuple[str, ...]:
+        """Every key a ``[tactile]`` table may set for this backend."""
+        own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "pipeline")
+        return own + PipelineSettings.field_names()
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any]) -> "CanTactileSettings":
+        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
+        return settings_from_mapping(cls, settings, WHAT)
+
+    def encode(self, channels: Any) -> list[can.Message]:
+        """The frames of one sample of six raw channel values (for tests and emulators)."""
+        values = np.asarray(channels, dtype=float)
+        ordered = values[np.array(self.channel_order) - 1]
+        counts = np.round((ordered - self.offset) / self.scale)
+        info = np.iinfo(self.dtype)
+        counts = np.clip(counts, info.min, info.max).astype(self.dtype)
+        per = self.channels_per_frame
+        return [
+            can.Message(
+                arbitration_id=arbitration_id,
+                data=counts[i * per : (i + 1) * per].tobytes(),
+                is_extended_id=arbitration_id > 0x7FF,
+                is_fd=self.frame_bytes > 8,
+            )
+            for i, arbitration_id in enumerate(self.arbitration_ids)
+        ]
+
+
+class CanTactile(StreamingTactileSensor):
+    """Tactile fingers on a CAN bus (see the module docstring). Open with :func:`open_can_tactile`."""
+
+    what = WHAT
+    stale_hint = STALE_HINT
+
+    def __init__(
+        self,
+        settings: CanTactileSettings,
+        *,
+        clock: Callable[[], float] | None = None,
+        calibration: FingerCalibration | None = None,
+    ) -> None:
+        self.settings = settings
+        self.calibration = resolve_calibration(settings.calibration, calibration, WHAT)
+        super().__init__(
+            TactilePipeline(self.calibration, settings.pipeline), stale_timeout_s=settings.stale_timeout_s, clock=clock
+        )
+        self._group = {arbitration_id: i for i, arbitration_id in enumerate(settings.arbitration_ids)}
+        self._last_group = len(settings.arbitration_ids) - 1
+        self._values = np.zeros(6)
+        self._seen = np.zeros(len(settings.arbitration_ids), dtype=bool)
+        # Channel index (0-based) of each value in the frames' order.
+        self._targets = np.array(settings.channel_order) - 1
+        self.bus_errors = 0
+        options: dict[str, Any] = {"interface": settings.interface, "channel": settings.channel}
+        if settings.bitrate is not None:
+            options["bitrate"] = settings.bitrate
+        try:
+            self._bus = can.Bus(**options)
+        except (can.CanError, OSError, ValueError, ImportError) as error:
+            raise DeviceError(
+                f"{WHAT}: cannot open CAN {settings.interface}:{settings.channel}: {error}",
+                hint="check the interface name and that the channel is up (ip link set can0 up type can bitrate ...)",
+            ) from error
+        try:
+            self._start_reader("can-tactile-reader")
+            self.wait_for_first_sample(settings.open_timeout_s, OPEN_HINT)
+        except BaseException:
+            self.shutdown()
+            raise
+
+    def _receive(self) -> None:
+        try:
+            message = self._bus.recv(timeout=RECEIVE_TIMEOUT_S)
+        except can.CanError as error:
+            raise DeviceError(f"CAN bus error: {error}", hint=STALE_HINT) from error
+        if message is None:
+            if getattr(self._bus, "state", None) == can.BusState.ERROR:
+                raise DeviceError("the CAN bus is off (ERROR state)", hint=STALE_HINT)
+            return
+        if message.is_error_frame:
+            if message.arbitration_id & CAN_ERR_BUSOFF:
+                raise DeviceError("bus-off error frame on the CAN bus", hint=STALE_HINT)
+            with self._lock:
+                self.bus_errors += 1
+                self._last_error = f"CAN error frame 0x{message.arbitration_id:x}"
+            return
+        group = self._group.get(message.arbitration_id)
+        if group is None:
+            return
+        s = self.settings
+        if len(message.data) != s.frame_bytes:
+            self._accept([], 0, 1)
+            return
+        per = s.channels_per_frame
+        values = np.frombuffer(bytes(message.data), dtype=s.dtype).astype(float) * s.scale + s.offset
+        self._values[self._targets[group * per : (group + 1) * per]] = values
+        self._seen[group] = True
+        if group == self._last_group:
+            if self._seen.all():
+                self._accept([self._values.copy()], 1, 0)
+            else:
+                self._accept([], 0, 1)
+
+    def _close_transport(self) -> None:
+        try:
+            self._bus.shutdown()
+        except (can.CanError, OSError) as error:
+            _log.debug("%s: shutting the bus down: %s", WHAT, error)
+
+    def stats(self) -> dict[str, float | int | str]:
+        """samples, dropped_lines (dropped frames), rate_hz, last_error, bus_errors."""
+        stats = super().stats()
+        stats["bus_errors"] = self.bus_errors
+        return stats
+
+    def info(self) -> DeviceInfo:
+        """The bus, the frame layout, the calibration and pipeline settings."""
+        s = self.settings
+        return DeviceInfo(
+            kind="tactile",
+            backend="can",
+            model="tactile fingers over CAN",
+            details={
+                "interface": s.interface,
+                "channel": str(s.channel),
+                "arbitration_ids": ",".join(f"0x{i:x}" for i in s.arbitration_ids),
+                "value": f"{'int' if s.signed else 'uint'}{8 * s.value_bytes} {s.byte_order}-endian x {s.scale:g}",
+                "calibration": s.calibration or self.calibration.source or "given",
+                "smoothing": s.pipeline.smoothing,
+            },
+        )
+
+
+def open_can_tactile(
+    *,
+    clock: Callable[[], float] | None = None,
+    calibration: FingerCalibration | None = None,
+    **settings: Any,
+) -> CanTactile:
+    """Open CAN tactile fingers from rig-file settings (see :class:`CanTactileSettings`).
+
+    ``clock`` timestamps the samples (default time.monotonic); ``calibration`` may be given as an object instead of
+    the ``calibration`` path setting.
+    """
+    return CanTactile(CanTactileSettings.from_settings(settings), clock=clock, calibration=calibration)
