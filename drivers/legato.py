@@ -260,13 +260,10 @@ class _Bus:
             got: dict[int, StatusPacket] = {}
             crc_errors = decoder.crc_errors
             deadline = time.monotonic() + self.timeout_s
-            first = True
+            # First ask for every reply in full (one read when all is well: a reply carrying an error result is
+            # shorter, and only then does this read wait out the timeout); after that, for what is surely coming.
+            need = sum(_STATUS_MIN_BYTES + length for length in lengths.values())
             while len(got) < len(lengths):
-                others = len(lengths) - len(got) - (1 if decoder.pending_bytes else 0)
-                need = decoder.bytes_missing(_STATUS_MIN_BYTES) + _STATUS_MIN_BYTES * max(0, others)
-                if not first:
-                    need = max(need, port.in_waiting)
-                first = False
                 data = port.read(max(1, need))
                 if data:
                     packets = decoder.feed(data)
@@ -291,6 +288,9 @@ class _Bus:
                     break
                 if time.monotonic() >= deadline + self.timeout_s:
                     break
+                others = len(lengths) - len(got) - (1 if decoder.pending_bytes else 0)
+                need = decoder.bytes_missing(_STATUS_MIN_BYTES) + _STATUS_MIN_BYTES * max(0, others)
+                need = max(need, port.in_waiting)
             return got
         except (serial.SerialException, OSError) as error:
             raise DeviceError(f"{WHAT}: I/O on {port.port} failed: {error}", hint=NO_ANSWER_HINT) from error
@@ -331,6 +331,8 @@ class LegatoGripper(Gripper):
         self._gap_mm = math.nan
         self._last_io_s = clock()
         self._faults: dict[int, list[str]] = {}
+        self._state_request = sync_read_packet(_STATE_ADDRESS, _STATE_LENGTH, self._ids)
+        self._state_expected = [(servo_id, _STATE_LENGTH) for servo_id in self._ids]
         try:
             self._port = open_serial(settings.port, settings.baud, timeout_s=settings.timeout_s, what=WHAT)
             self._bus = _Bus(self._port, settings.retries, settings.timeout_s)
@@ -515,7 +517,11 @@ class LegatoGripper(Gripper):
     def read_gap_mm(self) -> float:
         """The mean gap of the two fingers now, from one sync read of present current, velocity and position."""
         self._check_silence()
-        replies = self._sync_read(_STATE_FIRST, _STATE_LAST, "read of present state")
+        replies = self._transact(self._state_request, self._state_expected, "read of present state")
+        for servo_id in self._ids:
+            if not replies[servo_id].flags.ok:
+                flags = replies[servo_id].flags
+                raise DeviceError(f"{WHAT}: servo {servo_id} refused the read of present state: {flags.result.label}")
         alerted = [servo_id for servo_id in self._ids if replies[servo_id].flags.alert]
         if alerted:
             self._raise_faults(alerted)
