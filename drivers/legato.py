@@ -319,6 +319,7 @@ class LegatoGripper(Gripper):
         self._min_gap_mm = self._gap_of_angle(math.radians(settings.min_angle_deg))
         self._watchdog_units = xm430.watchdog_units_from_ms(settings.watchdog_ms)
         self._watchdog_armed = False
+        self._watchdog_checked_s = clock()
         self._closed = False
         self._port: serial.SerialBase | None = None
         self._bus: _Bus | None = None
@@ -507,6 +508,7 @@ class LegatoGripper(Gripper):
         if self._watchdog_units and not self._watchdog_armed and self._moves(goals):
             self._sync_write("bus_watchdog", {i: self._watchdog_units for i in self._ids})
             self._watchdog_armed = True
+            self._watchdog_checked_s = self._clock()
         self._sync_write("goal_position", goals)
         self._goal_gap_mm = gap
         self._goal_counts = goals
@@ -557,14 +559,17 @@ class LegatoGripper(Gripper):
     # ------------------------------------------------------------------------------------ watchdog
 
     def _check_silence(self) -> None:
-        """After a silence longer than half the watchdog period while armed, ask the servos whether it expired."""
+        """While armed, ask the servos whether the watchdog expired: after a silence longer than half its period,
+        and otherwise once per period (a refused goal write gets no reply, so this is how an expiry is seen)."""
         if not self._watchdog_armed:
             return
-        silence_s = self._clock() - self._last_io_s
-        if silence_s * 1000.0 > self._watchdog_units * xm430.BUS_WATCHDOG_UNIT_MS / 2.0:
+        now = self._clock()
+        period_s = self._watchdog_units * xm430.BUS_WATCHDOG_UNIT_MS / 1000.0
+        if now - self._last_io_s > period_s / 2.0 or now - self._watchdog_checked_s > period_s:
             self._check_watchdog()
 
     def _check_watchdog(self) -> None:
+        self._watchdog_checked_s = self._clock()
         replies = self._sync_read("bus_watchdog", "bus_watchdog", "read of the bus watchdog")
         expired = [i for i in self._ids if _WATCHDOG.decode(replies[i].params) == xm430.BUS_WATCHDOG_EXPIRED]
         alerted = [i for i in self._ids if replies[i].flags.alert]
@@ -706,6 +711,14 @@ class LegatoGripper(Gripper):
             _log.error("%s: closing %s failed: %s", WHAT, self.settings.port, error)
 
 
-def open_legato_gripper(*, force_limit_n: float, **settings: Any) -> LegatoGripper:
-    """Open a LEGATO gripper from rig-file settings (see :class:`LegatoSettings`) and the rig's force limit in N."""
-    return LegatoGripper(LegatoSettings.from_settings(settings), force_limit_n=force_limit_n)
+def open_legato_gripper(
+    *, force_limit_n: float, clock: Callable[[], float] | None = None, **settings: Any
+) -> LegatoGripper:
+    """Open a LEGATO gripper from rig-file settings (see :class:`LegatoSettings`) and the rig's force limit in N.
+
+    ``clock`` (seconds; default time.monotonic) is what the driver times silences against the Bus Watchdog with:
+    an emulated rig passes the clock its servo emulator runs on.
+    """
+    return LegatoGripper(
+        LegatoSettings.from_settings(settings), force_limit_n=force_limit_n, clock=clock or time.monotonic
+    )

@@ -382,3 +382,18 @@ def test_shutdown_after_the_bus_is_gone_only_logs(make_gripper, bus: DynamixelBu
     with caplog.at_level(logging.ERROR):
         gripper.shutdown()
     assert "torque off" in caplog.text
+
+
+def test_an_expiry_the_driver_did_not_cause_is_seen_within_a_period(bus: DynamixelBusEmulator, clock: FakeClock):
+    host_clock = FakeClock()  # the servos' time and the host's differ (an emulated rig on simulated time)
+    gripper = LegatoGripper(LegatoSettings(port=bus.port, timeout_s=0.03), force_limit_n=10.0, clock=host_clock)
+    try:
+        gripper.command_gap(60.0)
+        gripper.read_gap_mm()
+        clock.advance(1.0)  # only the servos' clock jumps: it expires
+        with pytest.raises(DeviceFaultError, match="bus watchdog expired"):
+            for _ in range(10):  # the host keeps a 20 ms loop, never silent for long
+                host_clock.advance(0.02)
+                gripper.read_gap_mm()
+    finally:
+        gripper.shutdown()
