@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -271,7 +272,10 @@ def open_can_tactile(
 ) -> CanTactile:
     """Open CAN tactile fingers from rig-file settings (see :class:`CanTactileSettings`).
 
-    ``clock`` timestamps the samples (default time.monotonic); ``calibration`` may be given as an object instead of
-    the ``calibration`` path setting.
+    ``clock`` timestamps the samples (default time.monotonic); ``calibration`` may be given as a FingerCalibration
+    object, or (as the registry passes the rig file's setting) a path.
     """
+    if isinstance(calibration, (str, os.PathLike)):  # the rig file's path setting, passed by name
+        settings["calibration"] = os.fspath(calibration)
+        calibration = None
     return CanTactile(CanTactileSettings.from_settings(settings), clock=clock, calibration=calibration)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -190,6 +191,10 @@ def open_forte_fingers(
     """Open FORTE fingers from rig-file settings (see :class:`ForteSettings`).
 
     ``clock`` timestamps the samples (default time.monotonic; the emulated rig passes its simulated clock);
-    ``calibration`` may be given as an object instead of the ``calibration`` path setting.
+    ``calibration`` may be given as a FingerCalibration object, or (as the registry passes the rig file's setting)
+    a path.
     """
+    if isinstance(calibration, (str, os.PathLike)):  # the rig file's path setting, passed by name
+        settings["calibration"] = os.fspath(calibration)
+        calibration = None
     return ForteFingers(ForteSettings.from_settings(settings), clock=clock, calibration=calibration)

@@ -429,7 +429,7 @@ class TactilePipeline:
         if self._raw.count == 0:
             raise DeviceError("no samples to zero the tactile sensor on", hint="check that the sensor streams")
         times = self._times.last(self._zero_samples * 4)[:, 0]
-        recent = times >= times[-1] - self.settings.zero_window_s
+        recent = times > times[-1] - self.settings.zero_window_s
         count = max(1, min(int(recent.sum()), self._zero_samples * 4))
         raw = self._raw.last(count)
         old = self.baseline
@@ -488,7 +488,7 @@ class TactilePipeline:
             raise DeviceError("no samples yet from the tactile sensor", hint="check that the sensor streams")
         available = min(self._raw.count, self._raw.capacity)
         times = self._times.last(available)[:, 0]
-        recent = times >= times[-1] - window_s
+        recent = times > times[-1] - window_s
         count = max(1, int(recent.sum()))
         return tuple(float(v) for v in (self._raw.last(count).mean(axis=0) - self.baseline))
 

@@ -1,0 +1,172 @@
+"""``collect calibrate``: fit device calibrations. One command so far, ``fingers``.
+
+``collect calibrate fingers --port URL --loads-n 0,0.5,1,2 --out FILE [--seconds 2]`` zeroes the FORTE fingers with
+nothing on them, then for each finger and each load asks the operator to place that load on that finger and press
+Enter, records the mean of its baseline-subtracted channels over ``--seconds``, fits the per-finger linear model
+(:func:`forcepool.drivers.finger_calibration.fit_calibration`), saves it atomically and prints the RMSE per finger.
+
+``collect calibrate fingers --from-csv FILE --out FILE`` fits offline from recorded readings, a CSV file with the
+columns ``finger,load_n,ch1,ch2,ch3`` (finger "left" or "right"; the finger's own three channels).
+
+Every expected failure is one line on standard error and the error type's exit code (2 bad input, 4 device).
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Optional, TypeVar
+
+import typer
+from rich.console import Console
+
+from forcepool.drivers.finger_calibration import (
+    FINGERS,
+    CalibrationSample,
+    FingerCalibration,
+    fit_calibration,
+    record_mean_channels,
+)
+from forcepool.protocols.errors import ConfigurationError, ForcepoolError
+
+calibrate_app = typer.Typer(
+    help="Calibrate devices: fit the finger force calibration against known loads.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@calibrate_app.callback()
+def _calibrate() -> None:
+    """Calibrate devices: fit the finger force calibration against known loads."""
+    # A callback keeps ``fingers`` a subcommand even while it is the only one (typer would otherwise collapse it).
+
+
+_err = Console(stderr=True, soft_wrap=True)
+_out = Console(soft_wrap=True)
+
+CSV_COLUMNS = ("finger", "load_n", "ch1", "ch2", "ch3")
+_Command = TypeVar("_Command", bound=Callable[..., Any])
+
+
+def _exits_cleanly(command: _Command) -> _Command:
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except ForcepoolError as error:
+            hint = f" ({error.hint})" if error.hint else ""
+            _err.print(f"error: {error}{hint}", markup=False, highlight=False)
+            raise typer.Exit(error.exit_code) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _wait_for_enter(message: str) -> None:
+    """Show ``message`` and wait for Enter (tests replace this)."""
+    typer.prompt(message, default="", show_default=False, prompt_suffix=" ")
+
+
+def parse_loads(text: str) -> list[float]:
+    """``"0,0.5,1,2"`` as newtons; at least two different loads, none negative."""
+    try:
+        loads = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ConfigurationError(f"--loads-n must be numbers separated by commas (N), got {text!r}") from None
+    if any(not math.isfinite(load) or load < 0 for load in loads):
+        raise ConfigurationError(f"--loads-n must be loads of 0 N or more, got {text!r}")
+    if len(set(loads)) < 2:
+        raise ConfigurationError(f"--loads-n needs at least two different loads, got {text!r}")
+    return loads
+
+
+def read_csv_samples(path: Path) -> list[CalibrationSample]:
+    """Calibration readings from a CSV file with the columns finger,load_n,ch1,ch2,ch3."""
+    try:
+        with Path(path).open(newline="", encoding="utf-8") as stream:
+            reader = csv.DictReader(stream)
+            missing = [column for column in CSV_COLUMNS if column not in (reader.fieldnames or [])]
+            if missing:
+                raise ConfigurationError(
+                    f"{path}: missing column(s) {', '.join(missing)}; expected {','.join(CSV_COLUMNS)}"
+                )
+            samples = []
+            for line, row in enumerate(reader, start=2):
+                finger = (row["finger"] or "").strip().lower()
+                if finger not in FINGERS:
+                    raise ConfigurationError(f"{path}, line {line}: finger must be left or right, got {finger!r}")
+                try:
+                    load_n = float(row["load_n"])
+                    channels = (float(row["ch1"]), float(row["ch2"]), float(row["ch3"]))
+                except (TypeError, ValueError):
+                    raise ConfigurationError(f"{path}, line {line}: load_n and ch1..ch3 must be numbers") from None
+                if not all(math.isfinite(v) for v in (load_n, *channels)):
+                    raise ConfigurationError(f"{path}, line {line}: load_n and ch1..ch3 must be finite numbers")
+                samples.append(CalibrationSample(finger=finger, channels=channels, load_n=load_n))
+    except OSError as error:
+        raise ConfigurationError(f"{path}: cannot read the readings: {error}") from None
+    except (csv.Error, UnicodeDecodeError) as error:
+        raise ConfigurationError(f"{path}: not a readable CSV file: {error}") from None
+    if not samples:
+        raise ConfigurationError(f"{path}: no readings")
+    return samples
+
+
+def record_samples(port: str, loads_n: list[float], seconds: float, baud: int) -> list[CalibrationSample]:
+    """The interactive session on live FORTE fingers: zero, then each finger under each load."""
+    from forcepool.drivers.forte import open_forte_fingers
+
+    fingers = open_forte_fingers(port=port, baud=baud, calibration=FingerCalibration.uncalibrated())
+    samples: list[CalibrationSample] = []
+    try:
+        _wait_for_enter("Take every load off both fingers (fingers open and free), then press Enter")
+        record_mean_channels(fingers, max(seconds, fingers.pipeline.settings.zero_window_s))
+        fingers.zero()
+        for finger in FINGERS:
+            first = 0 if finger == "left" else 3
+            for load_n in loads_n:
+                _wait_for_enter(f"Place {load_n:g} N on the {finger} finger (nothing on the other), then press Enter")
+                channels = record_mean_channels(fingers, seconds)
+                mine = channels[first : first + 3]
+                samples.append(CalibrationSample(finger=finger, channels=tuple(mine), load_n=load_n))  # type: ignore[arg-type]
+                _out.print(f"  {finger} {load_n:g} N: " + ", ".join(f"{v:.5f}" for v in mine), highlight=False)
+    finally:
+        fingers.shutdown()
+    return samples
+
+
+@calibrate_app.command("fingers")
+@_exits_cleanly
+def fingers_command(
+    out: Path = typer.Option(..., "--out", help="Where to write the calibration file (JSON)."),
+    port: Optional[str] = typer.Option(
+        None, "--port", help="The FORTE board's port (a pyserial URL; /dev/serial/by-id/... recommended)."
+    ),
+    loads_n: str = typer.Option("0,0.5,1,2", "--loads-n", help="The known loads in N, separated by commas."),
+    seconds: float = typer.Option(2.0, "--seconds", help="How long to record each load, in s."),
+    from_csv: Optional[Path] = typer.Option(
+        None, "--from-csv", help="Fit offline from recorded readings (columns finger,load_n,ch1,ch2,ch3)."
+    ),
+    baud: int = typer.Option(2_000_000, "--baud", help="The port's nominal baud rate."),
+) -> None:
+    """Fit the FORTE fingers' force calibration: interactively on the live sensor, or from a CSV of readings."""
+    if (port is None) == (from_csv is None):
+        raise ConfigurationError("give either --port (record live) or --from-csv FILE (fit offline)")
+    if from_csv is not None:
+        samples = read_csv_samples(from_csv)
+        source = f"collect calibrate fingers --from-csv {from_csv}"
+    else:
+        if not (math.isfinite(seconds) and seconds > 0):
+            raise ConfigurationError(f"--seconds must be positive, got {seconds}")
+        samples = record_samples(str(port), parse_loads(loads_n), seconds, baud)
+        source = f"collect calibrate fingers --port {port} --loads-n {loads_n} --seconds {seconds:g}"
+    calibration = fit_calibration(samples, source=source)
+    path = calibration.save(out)
+    for name in FINGERS:
+        model = getattr(calibration, name)
+        _out.print(f"{name}: RMSE {model.rmse_n:.3f} N over {model.samples} readings", highlight=False)
+    _out.print(f"wrote {path}", highlight=False)
