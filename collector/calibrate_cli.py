@@ -14,15 +14,13 @@ Every expected failure is one line on standard error and the error type's exit c
 from __future__ import annotations
 
 import csv
-import functools
 import math
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Optional, TypeVar
+from typing import Optional
 
 import typer
-from rich.console import Console
 
+from forcepool.collector.cli_support import err_console, exits_cleanly, out_console
 from forcepool.drivers.finger_calibration import (
     FINGERS,
     CalibrationSample,
@@ -30,7 +28,7 @@ from forcepool.drivers.finger_calibration import (
     fit_calibration,
     record_mean_channels,
 )
-from forcepool.protocols.errors import ConfigurationError, ForcepoolError
+from forcepool.protocols.errors import ConfigurationError
 
 calibrate_app = typer.Typer(
     help="Calibrate devices: fit the finger force calibration against known loads.",
@@ -46,24 +44,10 @@ def _calibrate() -> None:
     # A callback keeps ``fingers`` a subcommand even while it is the only one (typer would otherwise collapse it).
 
 
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
+_err = err_console
+_out = out_console
 
 CSV_COLUMNS = ("finger", "load_n", "ch1", "ch2", "ch3")
-_Command = TypeVar("_Command", bound=Callable[..., Any])
-
-
-def _exits_cleanly(command: _Command) -> _Command:
-    @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return command(*args, **kwargs)
-        except ForcepoolError as error:
-            hint = f" ({error.hint})" if error.hint else ""
-            _err.print(f"error: {error}{hint}", markup=False, highlight=False)
-            raise typer.Exit(error.exit_code) from None
-
-    return wrapper  # type: ignore[return-value]
 
 
 def _wait_for_enter(message: str) -> None:
@@ -140,7 +124,7 @@ def record_samples(port: str, loads_n: list[float], seconds: float, baud: int) -
 
 
 @calibrate_app.command("fingers")
-@_exits_cleanly
+@exits_cleanly
 def fingers_command(
     out: Path = typer.Option(..., "--out", help="Where to write the calibration file (JSON)."),
     port: Optional[str] = typer.Option(

@@ -1,52 +1,42 @@
-"""The `collect` command line.
-
-Exit codes (also in the README and `collect --help`):
-  0  measured / done          3  needs teleoperation       5  pool error
-  1  internal error (a bug)   4  device fault              130 interrupted (Ctrl-C)
-  2  bad input (unknown object, bad option, malformed catalog)
-"""
+"""The `collect` command line (its exit codes are in forcepool.collector.cli_support and `collect --help`)."""
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import logging
 import math
 import sys
 from pathlib import Path
-from typing import Any, Callable, Optional, TypeVar
+from typing import Any, Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
+from forcepool.collector.calibrate_cli import calibrate_app
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
+from forcepool.collector.cli_support import (
+    EXIT_CODES_HELP,
+    EXIT_DEVICE_FAULT,
+    EXIT_NEEDS_TELEOP,
+    EXIT_OK,
+    err_console,
+    exits_cleanly,
+    out_console,
+)
 from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.collector.doctor import check_rig
+from forcepool.collector.emulate_cli import emulate_app
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import Outcome
 from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
 from forcepool.drivers.rig_file import RigSpec, open_rig_spec, resolve_rig_spec
-from forcepool.protocols.errors import ConfigurationError, DeviceError, ForcepoolError, PoolError
-
-EXIT_OK = 0
-EXIT_INTERNAL = ForcepoolError.exit_code  # an uncaught exception: Python's own exit code 1, with its traceback
-EXIT_BAD_INPUT = ConfigurationError.exit_code  # also typer's code for a usage error
-EXIT_NEEDS_TELEOP = 3
-EXIT_DEVICE_FAULT = DeviceError.exit_code
-EXIT_POOL_ERROR = PoolError.exit_code
-EXIT_INTERRUPTED = 130
-
-_EXIT_CODES_HELP = (
-    "Exit codes: 0 measured, 1 internal error, 2 bad input, 3 needs teleoperation, 4 device fault, 5 pool error, "
-    "130 interrupted."
-)
+from forcepool.protocols.errors import ConfigurationError
 
 app = typer.Typer(
-    help="Measure minimum grasp forces (F*) and collect them into an experience pool. " + _EXIT_CODES_HELP,
+    help="Measure minimum grasp forces (F*) and collect them into an experience pool. " + EXIT_CODES_HELP,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -55,9 +45,11 @@ objects_app = typer.Typer(help="The object catalog.", no_args_is_help=True)
 pool_app = typer.Typer(help="The experience pool.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 app.add_typer(pool_app, name="pool")
+app.add_typer(emulate_app, name="emulate")
+app.add_typer(calibrate_app, name="calibrate")
 
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
+_err = err_console
+_out = out_console
 
 CatalogOption = typer.Option(
     None, "--catalog", help="A TOML catalog of your own objects, added to the built-in one (repeatable)."
@@ -69,27 +61,6 @@ RigOption = typer.Option(
     help="The rig: a name (sim, the built-in simulation; emulated, the real drivers against emulated devices) "
     "or the path of a rig file (TOML).",
 )
-
-
-_Command = TypeVar("_Command", bound=Callable[..., Optional[int]])
-
-
-def _exits_cleanly(command: _Command) -> _Command:
-    """Turn a command's return value into its exit code, and every expected failure into one line and its code."""
-
-    @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> None:
-        try:
-            code = command(*args, **kwargs)
-        except ForcepoolError as error:
-            _err.print(f"error: {error}", markup=False, highlight=False)
-            raise typer.Exit(error.exit_code) from None
-        except KeyboardInterrupt:
-            _err.print("interrupted; what was measured so far is recorded in the pool")
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-        raise typer.Exit(code or EXIT_OK)
-
-    return wrapper  # type: ignore[return-value]
 
 
 def _catalog(files: Optional[list[Path]]) -> Catalog:
@@ -149,7 +120,7 @@ def _campaign_json(result: CampaignResult) -> dict[str, Any]:
 
 
 @app.command()
-@_exits_cleanly
+@exits_cleanly
 def run(
     object_id: str = typer.Option(..., "--object", help="The catalog id of the object to measure, e.g. mustard."),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Trials per object (default 3)."),
@@ -204,7 +175,7 @@ def run(
 
 
 @objects_app.command("list")
-@_exits_cleanly
+@exits_cleanly
 def objects_list(catalog: Optional[list[Path]] = CatalogOption, json_output: bool = JsonOption) -> int:
     """List the objects in the catalog (built-in plus --catalog files)."""
     objects = list(_catalog(catalog))
@@ -231,7 +202,7 @@ def _plain(value: Any) -> Any:
 
 
 @pool_app.command("list")
-@_exits_cleanly
+@exits_cleanly
 def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
     """List the pool: one row per object's latest successful measurement."""
     table_df = load_pool_table(pool)
@@ -259,7 +230,7 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
 
 
 @pool_app.command("show")
-@_exits_cleanly
+@exits_cleanly
 def pool_show(
     object_id: str = typer.Argument(..., help="The object's id."),
     pool: Path = PoolOption,
@@ -286,7 +257,7 @@ def pool_show(
 
 
 @app.command()
-@_exits_cleanly
+@exits_cleanly
 def doctor(
     rig: str = RigOption,
     force_limit_n: Optional[float] = typer.Option(

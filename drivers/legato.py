@@ -122,6 +122,15 @@ class LegatoSettings:
     def __post_init__(self) -> None:
         self._check()
 
+    def gap_mm(self, theta_rad: float) -> float:
+        """The gap between the fingers at finger angle ``theta_rad`` (0 closed, positive opening), in mm."""
+        return self.gap_a_mm * math.sin(theta_rad) + self.gap_b_mm
+
+    def angle_rad(self, gap_mm: float) -> float:
+        """The finger angle that gives ``gap_mm`` (the inverse of :meth:`gap_mm`, clamped to +/-90 degrees)."""
+        ratio = (gap_mm - self.gap_b_mm) / self.gap_a_mm
+        return math.asin(max(-1.0, min(1.0, ratio)))
+
     @classmethod
     def known_keys(cls) -> list[str]:
         """Every setting's name, in declaration order."""
@@ -315,8 +324,8 @@ class LegatoGripper(Gripper):
         self._ids = (settings.left_id, settings.right_id)
         self._signs = {settings.left_id: settings.left_open_sign, settings.right_id: settings.right_open_sign}
         self._sides = {settings.left_id: "left", settings.right_id: "right"}
-        self._open_gap_mm = self._gap_of_angle(math.radians(settings.open_angle_deg))
-        self._min_gap_mm = self._gap_of_angle(math.radians(settings.min_angle_deg))
+        self._open_gap_mm = settings.gap_mm(math.radians(settings.open_angle_deg))
+        self._min_gap_mm = settings.gap_mm(math.radians(settings.min_angle_deg))
         self._watchdog_units = xm430.watchdog_units_from_ms(settings.watchdog_ms)
         self._watchdog_armed = False
         self._watchdog_checked_s = clock()
@@ -344,19 +353,12 @@ class LegatoGripper(Gripper):
 
     # ------------------------------------------------------------------------------------ geometry
 
-    def _gap_of_angle(self, theta_rad: float) -> float:
-        return self.settings.gap_a_mm * math.sin(theta_rad) + self.settings.gap_b_mm
-
-    def _angle_of_gap(self, gap_mm: float) -> float:
-        ratio = (gap_mm - self.settings.gap_b_mm) / self.settings.gap_a_mm
-        return math.asin(max(-1.0, min(1.0, ratio)))
-
     def _counts_for_gap(self, gap_mm: float) -> dict[int, int]:
-        theta = self._angle_of_gap(gap_mm)
+        theta = self.settings.angle_rad(gap_mm)
         return {servo_id: xm430.counts_from_radians(self._signs[servo_id] * theta) for servo_id in self._ids}
 
     def _gap_of_counts(self, servo_id: int, counts: int) -> float:
-        return self._gap_of_angle(self._signs[servo_id] * xm430.radians_from_counts(counts))
+        return self.settings.gap_mm(self._signs[servo_id] * xm430.radians_from_counts(counts))
 
     @property
     def open_gap_mm(self) -> float:

@@ -294,12 +294,6 @@ def radians_from_counts(counts: int) -> float:
     return (counts - CENTER_COUNTS) * 2.0 * math.pi / COUNTS_PER_REVOLUTION
 
 
-radians_to_counts = counts_from_radians
-"""Alias of :func:`counts_from_radians`."""
-
-counts_to_radians = radians_from_counts
-"""Alias of :func:`radians_from_counts`."""
-
 
 def current_ma_from_units(units: int) -> float:
     """Milliamperes of a Goal Current / Present Current / Current Limit value."""

@@ -1,0 +1,59 @@
+"""What every `collect` command shares: the consoles, the exit codes, and turning expected failures into one line.
+
+Exit codes (also in the README and `collect --help`):
+  0  measured / done          3  needs teleoperation       5  pool error
+  1  internal error (a bug)   4  device fault              130 interrupted (Ctrl-C)
+  2  bad input (unknown object, bad option, malformed catalog or rig file)
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable, Optional, TypeVar
+
+import typer
+from rich.console import Console
+
+from forcepool.protocols.errors import ConfigurationError, DeviceError, ForcepoolError, PoolError
+
+EXIT_OK = 0
+EXIT_INTERNAL = ForcepoolError.exit_code  # an uncaught exception: Python's own exit code 1, with its traceback
+EXIT_BAD_INPUT = ConfigurationError.exit_code  # also typer's code for a usage error
+EXIT_NEEDS_TELEOP = 3
+EXIT_DEVICE_FAULT = DeviceError.exit_code
+EXIT_POOL_ERROR = PoolError.exit_code
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES_HELP = (
+    "Exit codes: 0 measured, 1 internal error, 2 bad input, 3 needs teleoperation, 4 device fault, 5 pool error, "
+    "130 interrupted."
+)
+
+err_console = Console(stderr=True, soft_wrap=True)
+out_console = Console(soft_wrap=True)
+
+_Command = TypeVar("_Command", bound=Callable[..., Optional[int]])
+
+
+def error_line(error: ForcepoolError) -> str:
+    """The one line an expected failure prints: the error, and what to try when it says."""
+    hint = f" (hint: {error.hint})" if error.hint else ""
+    return f"error: {error}{hint}"
+
+
+def exits_cleanly(command: _Command) -> _Command:
+    """Turn a command's return value into its exit code, and every expected failure into one line and its code."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> None:
+        try:
+            code = command(*args, **kwargs)
+        except ForcepoolError as error:
+            err_console.print(error_line(error), markup=False, highlight=False)
+            raise typer.Exit(error.exit_code) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted; what was recorded so far is kept")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        raise typer.Exit(code or EXIT_OK)
+
+    return wrapper  # type: ignore[return-value]
