@@ -37,13 +37,16 @@ def _parse_ids(text: str) -> tuple[int, ...]:
 
 
 def _serve_until_stopped(serve: Callable[..., dict[str, int]], **kwargs: Any) -> dict[str, int]:
-    """Run ``serve`` with a stop event that SIGTERM sets as well as Ctrl-C, so the link is always removed."""
+    """Run ``serve`` until Ctrl-C or SIGTERM, which set its stop event (at any instant, start-up included), so the
+    emulator always closes and removes its link, and stopping it is a success (exit 0)."""
     stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stoppers = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in stoppers}
     try:
         return serve(stop_event=stop, **kwargs)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _ready(what: str, link: Path) -> Callable[[Any], None]:
