@@ -314,6 +314,9 @@ class DynamixelBusEmulator:
             "refused_writes": 0,
         }
         self._by_instruction: dict[str, int] = {}
+        # Called as on_write(servo_id, address, wall_time_s) after each accepted write (benchmarks time the arrival
+        # of a command's bytes with it); None by default.
+        self.on_write: Callable[[int, int, float], None] | None = None
 
     # ------------------------------------------------------------------------------------------ lifecycle
 
@@ -564,9 +567,12 @@ class DynamixelBusEmulator:
         result = servo.write(request.address, request.data, now_s)
         if result is not ResultError.NONE:
             self._counts["refused_writes"] += 1
-        elif servo.servo_id != old_id:
+            return result
+        if servo.servo_id != old_id:
             del self._servos[old_id]
             self._servos[servo.servo_id] = servo
+        if self.on_write is not None:
+            self.on_write(servo.servo_id, request.address, time.perf_counter())
         return result
 
     def _reply(

@@ -91,7 +91,7 @@ class EmulatedRig(Rig):
             force_noise_n=0.0,  # the noise is the FORTE board's, on its pressure channels
         )
         self.world = SimWorld(self.settings, self.force_limit_n)
-        self._truth = SimTactile(self.world, self.seed)  # noise-free forces and the slip truth
+        self.truth = SimTactile(self.world, self.seed)  # noise-free forces and the slip truth the board is fed
         self.camera = SimCamera(self.world)
         self.arm = SimArm(self.world)
         self.clock = EmulatedClock(self)
@@ -149,7 +149,7 @@ class EmulatedRig(Rig):
         world.step()
         dt_s = world.settings.time_step_s
         self._write_present_state(dt_s)
-        reading = self._truth.read()
+        reading = self.truth.read()
         return self.board.advance(dt_s, reading.finger_forces_n, reading.slip)
 
     def _apply_servo_goals(self) -> None:
