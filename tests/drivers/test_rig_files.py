@@ -259,3 +259,25 @@ def test_doctor_names_the_failing_device_with_a_hint_and_checks_the_others(lab_p
     assert "hint: plug the fingers in" in done.stdout
     assert done.stdout.count(" ok ") == 3  # gripper, camera and arm were still checked
     assert "Traceback" not in done.stderr
+
+
+def test_the_readmes_rig_file_is_valid_for_every_backend(tmp_path: Path) -> None:
+    """The rig file printed under "Wiring a real rig" loads, and each table's settings are accepted by its backend
+    (checked without opening hardware: through each backend's settings class)."""
+    from forcepool.drivers.forte import ForteSettings
+    from forcepool.drivers.franka_arm import FrankaArmSettings
+    from forcepool.drivers.legato import LegatoSettings
+    from forcepool.drivers.realsense_camera import RealSenseCameraSettings
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("### Wiring a real rig", 1)[1]
+    body = section.split("```toml\n", 1)[1].split("```", 1)[0]
+    spec = load_rig_file(write_rig_file(tmp_path, body))
+    assert spec.force_limit_n == 10.0 and spec.control_period_s == 0.002
+    settings_classes = {
+        "legato": LegatoSettings, "forte": ForteSettings, "realsense": RealSenseCameraSettings,
+        "franka": FrankaArmSettings,
+    }
+    for device in spec.devices:
+        assert device.backend in registry.available_backends(device.kind)
+        settings_classes[device.backend].from_settings(device.settings)
