@@ -5,12 +5,17 @@ Layout of a pool rooted at ``<root>``::
     <root>/objects/<object_id>/sessions/<session_id>/session.json
                                                     images/trial-<n>.png
                                                     logs/trial-<n>.mcap
+    <root>/descriptions/<batch_id>.json             object descriptions, append-only (see descriptions.py)
     <root>/.staging/<session_id>/                   a session being written (never listed)
 
 A session is built in ``.staging`` and moved into place with one ``os.rename`` after its files and its
 ``session.json`` are fsynced, so a process killed at any instant leaves a pool that lists and loads with no
 half-written session. Sessions are never overwritten: re-measuring an object adds a session. Session ids sort
 by creation time (UTC timestamp with microseconds, then a short random suffix).
+
+Sessions of source ``"imported"`` (a published pool brought in by forcepool.datasets.import_pool) have no trials
+and no logs: only F*, the object snapshot and, when the published pool had one, the object's image, which is the
+session-level ``image`` key (a path relative to the session directory, or null). No other source may set it.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from forcepool.protocols.errors import PoolError
 
 __all__ = [
     "FORMAT_VERSION",
+    "IMPORTED_SOURCE",
     "POOL_TABLE_COLUMNS",
     "Pool",
     "SessionBuilder",
@@ -44,6 +50,7 @@ __all__ = [
     "TrialRecord",
     "load_pool_table",
     "new_session_id",
+    "validate_record",
 ]
 
 logger = logging.getLogger(__name__)
@@ -55,6 +62,8 @@ STAGING_DIR = ".staging"
 OBJECTS_DIR = "objects"
 SESSIONS_DIR = "sessions"
 SESSION_STATUSES = ("measured", "needs_teleop", "aborted")
+#: The source of sessions brought in from a published pool: no trials, no logs, an optional session-level image.
+IMPORTED_SOURCE = "imported"
 POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n",
                       "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
 _RESERVED_KEYS = ("session_id", "format_version")
@@ -135,6 +144,13 @@ def validate_record(record: Mapping[str, Any], where: str = "session record") ->
         raise PoolError(f"{where}: a 'measured' session needs 'f_star_n'")
     if record["f_star_n"] is not None and record["f_star_n"] < 0:
         raise PoolError(f"{where}: 'f_star_n' must be >= 0, got {record['f_star_n']!r}")
+    if "image" in record:
+        if record["source"] != IMPORTED_SOURCE:
+            raise PoolError(f"{where}: only {IMPORTED_SOURCE!r} sessions have a session-level 'image'; "
+                            "a measured session keeps its images in its trials")
+        _check_type(where, "image", record["image"], (str, type(None)))
+    if record["source"] == IMPORTED_SOURCE and record["trials"]:
+        raise PoolError(f"{where}: an {IMPORTED_SOURCE!r} session has no trials (it holds a published F* only)")
     seen: set[int] = set()
     for position, trial in enumerate(record["trials"]):
         trial_where = f"{where}: trials[{position}]"
@@ -214,6 +230,16 @@ class SessionRecord:
     def ended_at(self) -> str:
         """ISO 8601 UTC end time."""
         return str(self.record["ended_at"])
+
+    @property
+    def image_path(self) -> Path | None:
+        """The object's pre-grasp image (absolute path): the first trial's, or an imported session's own; or None."""
+        trials = self.record["trials"]
+        if trials:
+            image = trials[0]["image"]
+        else:
+            image = self.record.get("image")
+        return None if image is None else self.dir / image
 
     @property
     def trials(self) -> list[TrialRecord]:
@@ -322,6 +348,8 @@ class SessionBuilder:
                     for key in ("image", "log"):
                         if isinstance(t.get(key), Path):
                             t[key] = str(t[key])
+        if isinstance(out.get("image"), Path):
+            out["image"] = str(out["image"])
         validate_record(out, where)
         if out["object"]["id"] != self.object_id:
             raise PoolError(f"{where}: record's object id {out['object']['id']!r} is not the session's")
@@ -330,6 +358,8 @@ class SessionBuilder:
             trial["log"] = self._relative(trial_where, "log", trial["log"])
             if trial["image"] is not None:
                 trial["image"] = self._relative(trial_where, "image", trial["image"])
+        if out.get("image") is not None:
+            out["image"] = self._relative(where, "image", out["image"])
         try:
             text = json.dumps(out, indent=2, allow_nan=False, default=json_default)
         except (TypeError, ValueError) as exc:
@@ -464,17 +494,22 @@ class Pool:
 def load_pool_table(root: Path) -> pd.DataFrame:
     """One row per object's latest successful ("measured") session, sorted by id.
 
-    Columns (see POOL_TABLE_COLUMNS): id, name, category, mass_g, description (from the session's catalog
-    snapshot), image_path (absolute path of the first trial's image, str or None), f_star_n (N),
-    trial_forces_n (the trials' forces in N), source, session_id, started_at, ended_at, n_sessions (all
-    sessions of the object, whatever their status). An empty pool gives an empty DataFrame with these columns;
-    a root that does not exist is a PoolError (most likely a wrong path).
+    Columns (see POOL_TABLE_COLUMNS): id, name, category (one of the catalog's, or "unknown" for an imported object
+    the catalog does not know), mass_g, description (the latest one given with ``collect pool describe``, else the
+    session's catalog snapshot's), image_path (absolute path of the first trial's image, or an imported session's
+    image; str or None), f_star_n (N), trial_forces_n (the trials' forces in N; empty for an imported session),
+    source, session_id, started_at, ended_at, n_sessions (all sessions of the object, whatever their status). An
+    empty pool gives an empty DataFrame with these columns; a root that does not exist is a PoolError (most likely
+    a wrong path).
     """
     import pandas as pd
+
+    from forcepool.datasets.descriptions import latest_descriptions
 
     pool = Pool(Path(root))
     if not pool.root.exists():
         raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
+    described = latest_descriptions(pool.root)
     rows = []
     for object_id in pool.object_ids():
         sessions = pool.sessions(object_id)
@@ -484,10 +519,11 @@ def load_pool_table(root: Path) -> pd.DataFrame:
         latest = measured[-1]
         obj = latest.object
         trials = latest.trials
-        image = trials[0].image_path if trials else None
+        image = latest.image_path
+        description = described[object_id].text if object_id in described else obj.get("description", "")
         rows.append({
             "id": object_id, "name": obj.get("name"), "category": obj.get("category"),
-            "mass_g": obj.get("mass_g"), "description": obj.get("description", ""),
+            "mass_g": obj.get("mass_g"), "description": description,
             "image_path": None if image is None else str(image), "f_star_n": latest.f_star_n,
             "trial_forces_n": [t.force_n for t in trials if t.force_n is not None],
             "source": latest.source, "session_id": latest.session_id, "started_at": latest.started_at,
