@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Arm, DeviceInfo
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceFaultError
 
@@ -191,12 +192,7 @@ class FrankaArmSettings:
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> "FrankaArmSettings":
         """Build the settings from a rig file's mapping; an unknown key is a ConfigurationError naming it."""
-        known = [field.name for field in dataclasses.fields(cls)]
-        unknown = sorted(set(settings) - set(known))
-        if unknown:
-            raise ConfigurationError(
-                f"franka arm: unknown setting {', '.join(map(repr, unknown))}; known settings: {', '.join(known)}"
-            )
+        reject_unknown_settings(settings, (f.name for f in dataclasses.fields(cls)), "franka arm", "arm")
         if "host" not in settings:
             raise ConfigurationError("franka arm: host (the robot's FCI address, e.g. 172.16.0.2) is required")
         return cls(**dict(settings))

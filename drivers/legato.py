@@ -31,6 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import serial
 
+from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import DeviceInfo, Gripper
 from forcepool.drivers.serial_port import open_serial
 from forcepool.protocols import xm430
@@ -139,13 +140,7 @@ class LegatoSettings:
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> "LegatoSettings":
         """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
-        known = cls.known_keys()
-        unknown = [key for key in settings if key not in known]
-        if unknown:
-            raise ConfigurationError(
-                f"{WHAT}: unknown setting {unknown[0]!r}; known settings: {', '.join(known)}",
-                hint="check the spelling in the [gripper] table of the rig file",
-            )
+        reject_unknown_settings(settings, cls.known_keys(), WHAT, "gripper")
         if "port" not in settings:
             raise ConfigurationError(f"{WHAT}: the setting 'port' is required (a device path or pyserial URL)")
         values: dict[str, Any] = {}

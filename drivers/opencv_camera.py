@@ -28,6 +28,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Camera, DeviceInfo
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceTimeoutError
 
@@ -85,12 +86,7 @@ class OpenCvCameraSettings:
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> "OpenCvCameraSettings":
         """Build the settings from a rig file's mapping; an unknown key is a ConfigurationError naming it."""
-        known = [field.name for field in dataclasses.fields(cls)]
-        unknown = sorted(set(settings) - set(known))
-        if unknown:
-            raise ConfigurationError(
-                f"opencv camera: unknown setting {', '.join(map(repr, unknown))}; known settings: {', '.join(known)}"
-            )
+        reject_unknown_settings(settings, (f.name for f in dataclasses.fields(cls)), "opencv camera", "camera")
         return cls(**dict(settings))
 
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Camera, DeviceInfo
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceTimeoutError
 
@@ -79,12 +80,7 @@ class RealSenseCameraSettings:
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> "RealSenseCameraSettings":
         """Build the settings from a rig file's mapping; an unknown key is a ConfigurationError naming it."""
-        known = [field.name for field in dataclasses.fields(cls)]
-        unknown = sorted(set(settings) - set(known))
-        if unknown:
-            raise ConfigurationError(
-                f"realsense camera: unknown setting {', '.join(map(repr, unknown))}; known settings: {', '.join(known)}"
-            )
+        reject_unknown_settings(settings, (f.name for f in dataclasses.fields(cls)), "realsense camera", "camera")
         values = dict(settings)
         if isinstance(values.get("serial"), int) and not isinstance(values.get("serial"), bool):
             values["serial"] = str(values["serial"])  # a TOML file may give the serial as a bare number

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import get_window
 
+from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import TactileReading, TactileSensor
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceTimeoutError
@@ -511,13 +512,7 @@ def settings_from_mapping(cls: Any, settings: Mapping[str, Any], what: str) -> A
     ``cls`` has ``known_keys()`` and a ``pipeline`` field; an unknown key is a ConfigurationError naming it and
     listing the known ones.
     """
-    known = cls.known_keys()
-    unknown = [key for key in settings if key not in known]
-    if unknown:
-        raise ConfigurationError(
-            f"{what}: unknown setting {unknown[0]!r}; known settings: {', '.join(known)}",
-            hint="check the spelling in the [tactile] table of the rig file",
-        )
+    reject_unknown_settings(settings, cls.known_keys(), what, "tactile")
     pipeline_names = set(PipelineSettings.field_names())
     own = {key: value for key, value in settings.items() if key not in pipeline_names}
     flat = {key: value for key, value in settings.items() if key in pipeline_names}
