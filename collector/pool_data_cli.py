@@ -1,0 +1,186 @@
+"""The `collect` commands that work on the pool's data: describe objects, export the pool, import a published one.
+
+Registered in forcepool.collector.cli as::
+
+    app.command("export")(export_command)
+    pool_app.command("describe")(describe_command)
+    pool_app.command("import")(import_command)
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+from rich.table import Table
+
+from forcepool.collector.cli_support import EXIT_OK, err_console, exits_cleanly, out_console
+from forcepool.datasets.catalog import load_catalog
+from forcepool.datasets.descriptions import describe, describe_from_csv, description_history
+from forcepool.datasets.export import FORMATS, export_pool
+from forcepool.datasets.import_pool import IMPORT_FORMATS, import_expforce_csv
+from forcepool.datasets.pool import Pool
+from forcepool.protocols.errors import ConfigurationError
+
+__all__ = ["describe_command", "export_command", "import_command"]
+
+_PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
+_JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
+
+
+def _print_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=2, default=str, ensure_ascii=False) + "\n")
+
+
+def _listing(ids: list[str], n: int = 8) -> str:
+    return ", ".join(ids[:n]) + (f" and {len(ids) - n} more" if len(ids) > n else "")
+
+
+@exits_cleanly
+def describe_command(
+    object_id: Optional[str] = typer.Argument(None, help="The object's id in the pool (omit with --from-csv)."),
+    text: Optional[str] = typer.Option(None, "--text", help="The new description (one or two sentences)."),
+    from_csv: Optional[Path] = typer.Option(
+        None, "--from-csv", help="A CSV file with columns id,description: describe many objects at once "
+        "(all or nothing).",
+    ),
+    pool: Path = _PoolOption,
+    json_output: bool = _JsonOption,
+) -> int:
+    """Give an object in the pool a new description, or many from a CSV file; without either, show the history.
+
+    Descriptions are kept with their history: a new one never replaces an old one on disk, it becomes the latest,
+    which is what `collect pool list --json`, `collect export` and load_pool_table show.
+    """
+    if from_csv is not None:
+        if object_id is not None or text is not None:
+            raise ConfigurationError("give either ID --text TEXT or --from-csv FILE, not both")
+        entries = describe_from_csv(pool, from_csv)
+        if json_output:
+            _print_json({"file": str(from_csv), "described": [
+                {"id": e.object_id, "description": e.text, "time": e.time} for e in entries]})
+        else:
+            out_console.print(f"described {len(entries)} object(s) from {from_csv}: "
+                              f"{_listing([e.object_id for e in entries])}", markup=False, highlight=False)
+        return EXIT_OK
+    if object_id is None:
+        raise ConfigurationError("give an object id (collect pool describe ID --text TEXT) or --from-csv FILE")
+    if text is None:
+        if not Pool(pool).root.exists() or object_id not in Pool(pool).object_ids():
+            raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
+        history = description_history(pool, object_id)
+        if json_output:
+            _print_json({"id": object_id, "history": [
+                {"description": e.text, "time": e.time, "origin": e.origin} for e in history]})
+        elif not history:
+            out_console.print(f"{object_id}: no description given yet (the catalog's is shown); add one with "
+                              "--text", markup=False, highlight=False)
+        else:
+            table = Table(title=f"descriptions of {object_id}, oldest first (the last is shown)")
+            for column in ("time (UTC)", "description", "origin"):
+                table.add_column(column)
+            for e in history:
+                table.add_row(e.time, e.text, e.origin)
+            out_console.print(table)
+        return EXIT_OK
+    entry = describe(pool, object_id, text)
+    if json_output:
+        _print_json({"id": entry.object_id, "description": entry.text, "time": entry.time,
+                     "n_descriptions": len(description_history(pool, object_id))})
+    else:
+        out_console.print(f"{entry.object_id}: {entry.text}", markup=False, highlight=False)
+    return EXIT_OK
+
+
+@exits_cleanly
+def export_command(
+    fmt: str = typer.Option(..., "--format", help=f"The layout: {', '.join(FORMATS)}."),
+    out: Path = typer.Option(..., "--out", help="The export directory (new, empty, or a previous export)."),
+    pool: Path = _PoolOption,
+    folds: Optional[int] = typer.Option(
+        None, "--folds", min=2, help="Also write K-fold cross-validation splits (folds/fold-<k>.json)."
+    ),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the fold shuffle (with --folds; default 0)."),
+    allow_mixed_protocols: bool = typer.Option(
+        False, "--allow-mixed-protocols", help="Export sessions measured under different protocol parameters "
+        "together (the manifest lists each protocol with its objects).",
+    ),
+    json_output: bool = _JsonOption,
+) -> int:
+    """Export the pool for the predictor: jsonl, a Hugging Face imagefolder, or the Exp-Force CSV layout.
+
+    One row per object with an F* (its latest measured session); objects that still need teleoperation are left
+    out and counted. Every export has a manifest.json with the units, the protocol parameters and the version.
+    """
+    if seed is not None and folds is None:
+        raise ConfigurationError("--seed shuffles the folds: give --folds K with it")
+    summary = export_pool(pool, out, fmt, folds=folds, seed=seed or 0, allow_mixed_protocols=allow_mixed_protocols)
+    if json_output:
+        _print_json(summary.as_dict())
+        return EXIT_OK
+    replaced = " (replacing the previous export)" if summary.replaced_previous else ""
+    out_console.print(f"exported {len(summary.exported)} object(s) as {fmt} to {summary.out}{replaced}",
+                      markup=False, highlight=False)
+    notes = [
+        (summary.needs_teleop, "left out, no F* yet (need teleoperation)"),
+        (summary.aborted, "left out, only interrupted sessions"),
+        (summary.left_out_no_image, f"left out, no image ({fmt} needs one)"),
+        (summary.without_image, "exported without an image"),
+    ]
+    for ids, what in notes:
+        if ids:
+            err_console.print(f"{len(ids)} {what}: {_listing(ids)}", markup=False, highlight=False)
+    if summary.mixed_protocols:
+        err_console.print("note: the sessions were measured under different protocol parameters "
+                          "(see protocols in manifest.json)", markup=False, highlight=False)
+    if summary.folds:
+        out_console.print(f"{len(summary.folds)} folds in {summary.out / 'folds'}", markup=False, highlight=False)
+    return EXIT_OK
+
+
+@exits_cleanly
+def import_command(
+    file: Path = typer.Argument(..., help="The published pool's CSV file (columns Object,Image,Mass,Gripping Force)."),
+    fmt: str = typer.Option("expforce-csv", "--format", help=f"The file's layout: {', '.join(IMPORT_FORMATS)}."),
+    images: Optional[Path] = typer.Option(
+        None, "--images", help="Where the Image column's files are (default: the CSV file's directory)."
+    ),
+    skip_bad: bool = typer.Option(False, "--skip-bad", help="Import the good rows and report the bad ones, instead "
+                                  "of importing nothing when a row is bad."),
+    catalog: Optional[list[Path]] = typer.Option(
+        None, "--catalog", help="A TOML catalog of your own objects, to match rows by id or name (repeatable)."
+    ),
+    pool: Path = _PoolOption,
+    json_output: bool = _JsonOption,
+) -> int:
+    """Import a pool published in the Exp-Force layout: one session per row, source "imported", no logs.
+
+    Rows whose Object matches a catalog object (id or name) take its id and category; the others get the category
+    "unknown". A bad row is an error naming its line, and nothing is imported unless every row is good or
+    --skip-bad is given. Importing the same file again adds nothing.
+    """
+    if fmt not in IMPORT_FORMATS:
+        raise ConfigurationError(f"unknown import format {fmt!r}; choose one of {', '.join(IMPORT_FORMATS)}")
+    summary = import_expforce_csv(pool, file, images_dir=images, skip_bad=skip_bad,
+                                  catalog=load_catalog(list(catalog or [])))
+    if json_output:
+        _print_json(summary.as_dict())
+        return EXIT_OK
+    out_console.print(f"imported {len(summary.imported)} object(s) from {file} into {pool}/", markup=False,
+                      highlight=False)
+    if summary.already_imported:
+        err_console.print(f"{len(summary.already_imported)} row(s) already imported from this file, not again: "
+                          f"{_listing([oid for _line, oid in summary.already_imported])}", markup=False,
+                          highlight=False)
+    for bad in summary.skipped:
+        err_console.print(f"skipped {file}:{bad.line}: {bad.reason}", markup=False, highlight=False)
+    if summary.unknown_category:
+        err_console.print(f"{len(summary.unknown_category)} object(s) not in the catalog, category 'unknown': "
+                          f"{_listing(summary.unknown_category)}", markup=False, highlight=False)
+    if summary.without_image:
+        err_console.print(f"{len(summary.without_image)} object(s) without an image: "
+                          f"{_listing(summary.without_image)}", markup=False, highlight=False)
+    return EXIT_OK
