@@ -297,7 +297,7 @@ def export_pool(
             "category": row.category if isinstance(row.category, str) else "unknown",
             "mass_g": _mass_or_none(row.mass_g),
             "description": row.description if isinstance(row.description, str) else "",
-            "image_source": None if row.image_path is None else Path(row.image_path),
+            "image_source": Path(row.image_path) if isinstance(row.image_path, str) else None,
             "f_star_n": float(row.f_star_n), "trial_forces_n": [float(f) for f in row.trial_forces_n],
             "source": row.source, "session_id": row.session_id,
         })

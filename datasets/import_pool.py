@@ -3,8 +3,8 @@
 Each row becomes one session of source ``"imported"`` in the pool: status "measured", F* the row's gripping force
 (N), the object's mass the row's (g), no trials and no logs (none were published), and the row's image copied into
 the session. The object's id and category come from the catalog when the row's Object matches a catalog object's id
-or name (case and spacing aside); otherwise the id is a slug of the Object text and the category is
-:data:`UNKNOWN_CATEGORY`, which the pool table, the export and the evaluation accept like any other.
+or name (case, spacing and a trailing note in parentheses aside); otherwise the id is a slug of the Object text and
+the category is :data:`UNKNOWN_CATEGORY`, which the pool table, the export and the evaluation accept like any other.
 
 Rows are checked before anything is written. A bad row (a missing column, a mass that is not a positive number, a
 force that is negative, zero, or not a multiple of :data:`FORCE_STEP_N`, an image that is not there, an Object
@@ -132,6 +132,16 @@ def _normal(text: str) -> str:
     return " ".join(text.casefold().replace("_", " ").replace("-", " ").split())
 
 
+def _names(catalog: Catalog) -> dict[str, str]:
+    """Catalog ids by normalised name, also without a trailing note in parentheses ("mustard bottle (YCB 006)" is
+    found as "mustard bottle") where that short name is not shared by two objects."""
+    full = {_normal(obj.name): obj.id for obj in catalog}
+    short: dict[str, set[str]] = {}
+    for obj in catalog:
+        short.setdefault(_normal(re.sub(r"\s*\([^)]*\)\s*$", "", obj.name)), set()).add(obj.id)
+    return {**{name: next(iter(ids)) for name, ids in short.items() if len(ids) == 1 and name}, **full}
+
+
 def _number(text: str, column: str, unit: str) -> float:
     try:
         value = float(text)
@@ -195,7 +205,7 @@ def parse_expforce_csv(
     if not images_dir.is_dir():
         raise ConfigurationError(f"--images {images_dir} is not a directory")
     catalog = catalog if catalog is not None else load_catalog()
-    by_name = {_normal(obj.name): obj.id for obj in catalog}
+    by_name = _names(catalog)
     good: list[ImportRow] = []
     bad: list[BadRow] = []
     seen: dict[str, int] = {}

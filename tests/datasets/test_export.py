@@ -1,0 +1,234 @@
+"""Export: jsonl with its manifest, a Hugging Face imagefolder that `datasets` loads, the Exp-Force CSV, folds,
+protocols never mixed unless asked, and atomic writes that replace only a previous export."""
+
+from __future__ import annotations
+
+import csv
+import importlib.metadata
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from forcepool.datasets.catalog import load_catalog
+from forcepool.datasets.descriptions import describe
+from forcepool.datasets.export import MANIFEST_NAME, export_pool, kfold_splits
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool
+from forcepool.protocols.errors import ConfigurationError
+
+MEASURED = ("egg", "foam_brick", "mustard", "paper_cup", "tennis_ball")
+
+
+def _commit(pool: Pool, helpers: SimpleNamespace, object_id: str, protocol: dict[str, Any] | None = None,
+            **kwargs: Any) -> Path:
+    with pool.begin_session(object_id) as builder:
+        paths = [helpers.write_trial_files(builder, i, n_tactile=5) for i in range(2)]
+        record = helpers.make_record(object_id, paths, **kwargs)
+        if protocol is not None:
+            record["protocol"] = protocol
+        return builder.commit(record)
+
+
+def _imported(pool: Pool, object_id: str, f_star_n: float) -> Path:
+    """An imported session without an image, as the importer writes it."""
+    with pool.begin_session(object_id) as builder:
+        return builder.commit({
+            "object": {"id": object_id, "name": object_id.replace("_", " "), "category": "unknown", "mass_g": 12.0,
+                       "description": ""},
+            "protocol": {"version": "1", "start_force_n": 0.25}, "rig": {"name": "unknown"}, "seed": 0,
+            "started_at": "2026-01-01T00:00:00Z", "ended_at": "2026-01-01T00:00:00Z", "source": IMPORTED_SOURCE,
+            "status": "measured", "f_star_n": f_star_n, "failure_reason": None, "trials": [], "image": None,
+        })
+
+
+@pytest.fixture
+def pool_root(tmp_path: Path, helpers: SimpleNamespace) -> Path:
+    pool = Pool(tmp_path / "pool")
+    for position, object_id in enumerate(MEASURED):
+        _commit(pool, helpers, object_id, f_star_n=0.25 * (position + 1))
+    _commit(pool, helpers, "drill", status="needs_teleop", f_star_n=None, forces_n=[None])
+    _commit(pool, helpers, "banana", status="aborted", f_star_n=None, forces_n=[None])
+    describe(pool.root, "egg", "A brown egg.")
+    return pool.root
+
+
+def _manifest(out: Path) -> dict[str, Any]:
+    return json.loads((out / MANIFEST_NAME).read_text(encoding="utf-8"))
+
+
+def test_jsonl_has_one_record_per_object_with_images_and_a_manifest(pool_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    summary = export_pool(pool_root, out, "jsonl")
+    assert summary.exported == sorted(MEASURED) and summary.needs_teleop == ["drill"] and summary.aborted == ["banana"]
+    records = [json.loads(line) for line in (out / "pool.jsonl").read_text(encoding="utf-8").splitlines()]
+    assert [r["id"] for r in records] == sorted(MEASURED)
+    assert all(list(r) == ["id", "name", "category", "mass_g", "description", "image", "f_star_n", "trial_forces_n",
+                           "source"] for r in records)
+    egg = records[0]
+    catalog = load_catalog()
+    assert egg["name"] == catalog["egg"].name and egg["category"] == "fragile-light"
+    assert egg["mass_g"] == catalog["egg"].mass_g and egg["description"] == "A brown egg."
+    assert egg["f_star_n"] == 0.25 and egg["trial_forces_n"] == [1.0, 1.1] and egg["source"] == "auto"
+    assert egg["image"] == "images/egg.png" and not Path(egg["image"]).is_absolute()
+    source_image = next((pool_root / "objects" / "egg" / "sessions").iterdir()) / "images" / "trial-0.png"
+    assert (out / egg["image"]).read_bytes() == source_image.read_bytes()
+
+    manifest = _manifest(out)
+    assert manifest["format"] == "jsonl" and manifest["forcepool_version"] == importlib.metadata.version("forcepool")
+    assert manifest["units"]["mass_g"] == "g" and manifest["units"]["f_star_n"] == "N"
+    assert manifest["units"]["trial_forces_n"] == "N"
+    assert manifest["protocol"] == {"version": "1", "start_force_n": 0.25}
+    assert manifest["left_out"]["needs_teleop"] == ["drill"] and manifest["count"] == len(MEASURED)
+    assert manifest["folds"] is None and not (out / "folds").exists()
+
+
+def test_the_imagefolder_export_loads_with_hugging_face_datasets(pool_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "hf"
+    export_pool(pool_root, out, "imagefolder", folds=2, seed=3)
+    code = (
+        "import json, sys, datasets\n"
+        "ds = datasets.load_dataset('imagefolder', data_dir=sys.argv[1], cache_dir=sys.argv[2], split='train')\n"
+        "rows = [{k: v for k, v in r.items() if k != 'image'} | {'size': list(r['image'].size)} for r in ds]\n"
+        "print(json.dumps({'columns': ds.column_names, 'rows': rows}))\n"
+    )
+    env = {**os.environ, "HF_DATASETS_OFFLINE": "1", "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf-home")}
+    # Run from tmp_path: the repository root holds a folder named datasets that would shadow Hugging Face's.
+    proc = subprocess.run([sys.executable, "-c", code, str(out), str(tmp_path / "hf-cache")], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    loaded = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert loaded["columns"] == ["image", "id", "name", "category", "mass_g", "description", "f_star_n",
+                                 "trial_forces_n", "source"]
+    rows = sorted(loaded["rows"], key=lambda r: r["id"])
+    assert [r["id"] for r in rows] == sorted(MEASURED)
+    assert rows[0]["description"] == "A brown egg." and rows[0]["f_star_n"] == 0.25
+    assert rows[-1]["f_star_n"] == 1.25 and rows[-1]["category"] == load_catalog()["tennis_ball"].category
+    assert all(r["size"] == [64, 48] for r in rows) and all(r["trial_forces_n"] == [1.0, 1.1] for r in rows)
+
+
+def test_the_expforce_csv_has_exactly_the_published_columns(pool_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "csv"
+    export_pool(pool_root, out, "expforce-csv")
+    with open(out / "pool.csv", encoding="utf-8", newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader)
+        rows = list(reader)
+    assert header == ["Object", "Image", "Mass", "Gripping Force"]
+    catalog = load_catalog()
+    assert [r[0] for r in rows] == [catalog[i].name for i in sorted(MEASURED)]
+    egg = rows[0]
+    assert float(egg[2]) == catalog["egg"].mass_g and float(egg[3]) == 0.25
+    assert all((out / r[1]).is_file() and (out / r[1]).parent == out for r in rows)
+
+
+def test_objects_without_an_image_are_exported_without_one_or_reported(pool_root: Path, tmp_path: Path) -> None:
+    _imported(Pool(pool_root), "blue_mug", 2.5)
+    jsonl = export_pool(pool_root, tmp_path / "j", "jsonl")
+    record = [json.loads(x) for x in (tmp_path / "j" / "pool.jsonl").read_text().splitlines()][0]
+    assert record["id"] == "blue_mug" and record["image"] is None and record["source"] == "imported"
+    assert record["trial_forces_n"] == [] and record["category"] == "unknown" and jsonl.without_image == ["blue_mug"]
+    folder = export_pool(pool_root, tmp_path / "f", "imagefolder")
+    assert folder.left_out_no_image == ["blue_mug"] and "blue_mug" not in folder.exported
+    assert _manifest(tmp_path / "f")["left_out"]["no_image"] == ["blue_mug"]
+    table = export_pool(pool_root, tmp_path / "c", "expforce-csv")
+    assert table.without_image == ["blue_mug"]
+    assert "blue mug,,12.0,2.5" in (tmp_path / "c" / "pool.csv").read_text(encoding="utf-8").splitlines()
+
+
+@settings(max_examples=80, deadline=None)
+@given(n=st.integers(2, 40), data=st.data(), seed=st.integers(0, 2**31))
+def test_each_object_is_a_query_once_and_never_in_its_folds_pool(n: int, data: st.DataObject, seed: int) -> None:
+    keys = [f"object-{i}" for i in range(n)]
+    k = data.draw(st.integers(2, n))
+    splits = kfold_splits(keys, k, seed)
+    assert len(splits) == k
+    queries = [key for split in splits for key in split["query"]]
+    assert sorted(queries) == sorted(keys)  # every key exactly once
+    for split in splits:
+        assert split["query"] and not set(split["query"]) & set(split["pool"])
+        assert set(split["query"]) | set(split["pool"]) == set(keys)
+    sizes = [len(s["query"]) for s in splits]
+    assert max(sizes) - min(sizes) <= 1
+    assert kfold_splits(list(reversed(keys)), k, seed) == splits  # deterministic for a seed and set of ids
+
+
+def test_folds_are_written_deterministically_and_checked(pool_root: Path, tmp_path: Path) -> None:
+    first = export_pool(pool_root, tmp_path / "a", "jsonl", folds=3, seed=7)
+    export_pool(pool_root, tmp_path / "b", "jsonl", folds=3, seed=7)
+    assert first.folds == ["folds/fold-0.json", "folds/fold-1.json", "folds/fold-2.json"]
+    folds = [json.loads((tmp_path / "a" / f).read_text()) for f in first.folds]
+    assert [json.loads((tmp_path / "b" / f).read_text()) for f in first.folds] == folds
+    assert sorted(q for f in folds for q in f["query"]) == sorted(MEASURED)
+    assert all(not set(f["query"]) & set(f["pool"]) for f in folds)
+    assert _manifest(tmp_path / "a")["folds"] == {"k": 3, "seed": 7, "files": first.folds}
+    csv_folds = export_pool(pool_root, tmp_path / "c", "expforce-csv", folds=2)
+    assert json.loads((tmp_path / "c" / csv_folds.folds[0]).read_text())["key"] == "Object"
+    with pytest.raises(ConfigurationError, match="at least 6 objects"):
+        export_pool(pool_root, tmp_path / "d", "jsonl", folds=6)
+    assert not (tmp_path / "d").exists()
+
+
+def test_mixed_protocols_are_refused_unless_asked(pool_root: Path, tmp_path: Path, helpers: SimpleNamespace) -> None:
+    _commit(Pool(pool_root), helpers, "mustard", protocol={"version": "1", "start_force_n": 0.5})
+    with pytest.raises(ConfigurationError, match=r"start_force_n: 0\.25 \(egg, .*\); 0\.5 \(mustard\)") as caught:
+        export_pool(pool_root, tmp_path / "out", "jsonl")
+    assert "--allow-mixed-protocols" in (caught.value.hint or "")
+    assert not (tmp_path / "out").exists()
+    summary = export_pool(pool_root, tmp_path / "out", "jsonl", allow_mixed_protocols=True)
+    manifest = _manifest(tmp_path / "out")
+    assert summary.mixed_protocols and manifest["mixed_protocols"] and manifest["protocol"] is None
+    assert sorted(g["parameters"]["start_force_n"] for g in manifest["protocols"]) == [0.25, 0.5]
+    assert [g["objects"] for g in manifest["protocols"] if g["parameters"]["start_force_n"] == 0.5] == [["mustard"]]
+
+
+def test_a_different_force_limit_is_not_a_different_protocol(pool_root: Path, tmp_path: Path,
+                                                            helpers: SimpleNamespace) -> None:
+    _commit(Pool(pool_root), helpers, "mustard", protocol={"version": "1", "start_force_n": 0.25,
+                                                           "force_limit_n": 30.0})
+    summary = export_pool(pool_root, tmp_path / "out", "jsonl")
+    assert not summary.mixed_protocols and len(_manifest(tmp_path / "out")["protocols"]) == 2
+
+
+def test_out_must_be_new_empty_or_a_previous_export(pool_root: Path, tmp_path: Path) -> None:
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "thesis.tex").write_text("keep me", encoding="utf-8")
+    with pytest.raises(ConfigurationError, match="not empty") as caught:
+        export_pool(pool_root, busy, "jsonl")
+    assert caught.value.hint and sorted(p.name for p in busy.iterdir()) == ["thesis.tex"]
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert not export_pool(pool_root, empty, "jsonl").replaced_previous
+    again = export_pool(pool_root, empty, "imagefolder")
+    assert again.replaced_previous and _manifest(empty)["format"] == "imagefolder"
+    assert not (empty / "pool.jsonl").exists() and (empty / "metadata.jsonl").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy", "empty", "pool"]  # no temporary dirs left
+
+
+def test_a_pool_with_nothing_measured_is_refused(tmp_path: Path, helpers: SimpleNamespace) -> None:
+    pool = Pool(tmp_path / "pool")
+    _commit(pool, helpers, "drill", status="needs_teleop", f_star_n=None, forces_n=[None])
+    with pytest.raises(ConfigurationError, match=r"no object with an F\* to export \(1 need teleoperation\)"):
+        export_pool(pool.root, tmp_path / "out", "jsonl")
+    with pytest.raises(ConfigurationError, match="unknown export format 'parquet'"):
+        export_pool(pool.root, tmp_path / "out", "parquet")
+
+
+def test_datasets_modules_import_nothing_of_drivers_sim_or_collector() -> None:
+    code = (
+        "import sys\n"
+        "import forcepool.datasets.descriptions, forcepool.datasets.export, forcepool.datasets.import_pool\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[:2] in "
+        "(['forcepool', 'drivers'], ['forcepool', 'sim'], ['forcepool', 'collector']))\n"
+        "print(','.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -1,0 +1,149 @@
+"""Import of a pool published in the Exp-Force CSV layout: bad rows by line, all-or-nothing, --skip-bad, categories
+from the catalog or "unknown", images copied, no double import, and a round trip through the export."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from forcepool.datasets.catalog import load_catalog
+from forcepool.datasets.export import export_pool
+from forcepool.datasets.import_pool import UNKNOWN_CATEGORY, import_expforce_csv, parse_expforce_csv
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, load_pool_table
+from forcepool.protocols.errors import ConfigurationError, PoolError
+
+HEADER = "Object,Image,Mass,Gripping Force\n"
+
+
+@pytest.fixture
+def published(tmp_path: Path, helpers: SimpleNamespace) -> Path:
+    """A published pool: a CSV and its images in one folder."""
+    import cv2
+
+    folder = tmp_path / "published"
+    folder.mkdir()
+    for index, name in enumerate(("mustard.jpg", "straw.png", "ceramic-owl.png")):
+        assert cv2.imwrite(str(folder / name), helpers.random_image(index))
+    (folder / "pool.csv").write_text(
+        HEADER + "Mustard Bottle,mustard.jpg,603,2.75\nplastic_straw,straw.png,1.0,0.25\n"
+        "Ceramic Owl,ceramic-owl.png,212.5,3.5\nSpoon,,35,1.0\n", encoding="utf-8")
+    return folder
+
+
+def _table(root: Path) -> dict[str, dict[str, object]]:
+    return {row["id"]: row for row in load_pool_table(root).to_dict(orient="records")}
+
+
+def test_rows_become_imported_sessions(published: Path, tmp_path: Path) -> None:
+    root = tmp_path / "pool"
+    summary = import_expforce_csv(root, published / "pool.csv")
+    assert [oid for oid, _ in summary.imported] == ["mustard", "plastic_straw", "ceramic_owl", "spoon"]
+    assert summary.unknown_category == ["ceramic_owl", "spoon"] and summary.without_image == ["spoon"]
+    table = _table(root)
+    catalog = load_catalog()
+    assert table["mustard"]["category"] == catalog["mustard"].category  # by its name, less the "(YCB 006)"
+    assert table["plastic_straw"]["category"] == catalog["plastic_straw"].category  # matched by id
+    assert table["ceramic_owl"]["category"] == UNKNOWN_CATEGORY and table["ceramic_owl"]["name"] == "Ceramic Owl"
+    assert table["mustard"]["mass_g"] == 603.0 and table["mustard"]["f_star_n"] == 2.75
+    assert table["ceramic_owl"]["mass_g"] == 212.5 and table["ceramic_owl"]["f_star_n"] == 3.5
+    assert all(row["source"] == IMPORTED_SOURCE and list(row["trial_forces_n"]) == [] for row in table.values())
+    image = Path(str(table["mustard"]["image_path"]))
+    assert image.is_file() and image.suffix == ".jpg" and not image.is_symlink()
+    assert image.read_bytes() == (published / "mustard.jpg").read_bytes()
+    assert Pool(root).root in image.parents  # copied into the session
+    assert not isinstance(table["spoon"]["image_path"], str)  # None (NaN once pandas has typed the column)
+    session = Pool(root).sessions("mustard")[0]
+    assert session.trials == [] and session.record["imported_from"]["line"] == 2
+    assert not (session.dir / "logs").exists()
+
+
+@pytest.mark.parametrize(("text", "line", "reason"), [
+    ("Object,Image,Mass\nstraw,straw.png,1\n", 1, r"header lacks the column\(s\) Gripping Force"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,35\n", 3, r"missing column\(s\) Gripping Force"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,heavy,1.0\n", 3, r"Mass must be a number \(g\), got 'heavy'"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,35,-1.0\n", 3, "Gripping Force is negative"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,35,1.1\n", 3, r"Gripping Force 1\.1 N is not a multiple of 0\.25 N"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,spoon.png,35,1.0\n", 3, r"image .*spoon\.png does not exist"),
+    (HEADER + "straw,straw.png,1,0.25\n\nStraw,,1,0.5\n", 4, "object 'straw' is already on line 2"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,0,1.0\n", 3, "Mass must be > 0 g"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,35,nan\n", 3, "Gripping Force must be finite"),
+])
+def test_every_bad_row_names_its_line_and_nothing_is_imported(published: Path, tmp_path: Path, text: str,
+                                                             line: int, reason: str) -> None:
+    path = published / "bad.csv"
+    path.write_text(text, encoding="utf-8")
+    root = tmp_path / "pool"
+    pattern = rf"bad\.csv: 1 bad row\(s\), nothing imported: line {line}: {reason}"
+    if line == 1:
+        pattern = rf"bad\.csv:1: .*{reason}"
+    with pytest.raises(ConfigurationError, match=pattern):
+        import_expforce_csv(root, path)
+    assert Pool(root).object_ids() == [] and not (root / ".staging").exists()
+
+
+def test_all_bad_rows_are_named_and_skip_bad_imports_the_good_ones(published: Path, tmp_path: Path) -> None:
+    path = published / "mixed.csv"
+    path.write_text(HEADER + "straw,straw.png,1,0.25\nspoon,,35,-2\nmustard,mustard.jpg,603,2.75\nfork,,x,1\n",
+                    encoding="utf-8")
+    root = tmp_path / "pool"
+    with pytest.raises(ConfigurationError, match=r"2 bad row\(s\), nothing imported: line 3: .*; line 5: ") as caught:
+        import_expforce_csv(root, path)
+    assert "--skip-bad" in (caught.value.hint or "") and Pool(root).object_ids() == []
+    summary = import_expforce_csv(root, path, skip_bad=True)
+    assert [oid for oid, _ in summary.imported] == ["straw", "mustard"]
+    assert [(b.line, b.reason.split()[0]) for b in summary.skipped] == [(3, "Gripping"), (5, "Mass")]
+    assert Pool(root).object_ids() == ["mustard", "straw"]
+
+
+def test_the_same_file_is_not_imported_twice(published: Path, tmp_path: Path) -> None:
+    root = tmp_path / "pool"
+    import_expforce_csv(root, published / "pool.csv")
+    again = import_expforce_csv(root, published / "pool.csv")
+    assert again.imported == [] and [line for line, _ in again.already_imported] == [2, 3, 4, 5]
+    assert len(Pool(root).sessions()) == 4
+
+
+def test_images_can_live_elsewhere(published: Path, tmp_path: Path) -> None:
+    elsewhere = tmp_path / "csv"
+    elsewhere.mkdir()
+    (elsewhere / "pool.csv").write_text(HEADER + "straw,straw.png,1,0.25\n", encoding="utf-8")
+    with pytest.raises(ConfigurationError, match="does not exist"):
+        import_expforce_csv(tmp_path / "pool", elsewhere / "pool.csv")
+    summary = import_expforce_csv(tmp_path / "pool", elsewhere / "pool.csv", images_dir=published)
+    assert [oid for oid, _ in summary.imported] == ["straw"]
+    with pytest.raises(ConfigurationError, match="not a directory"):
+        parse_expforce_csv(elsewhere / "pool.csv", images_dir=tmp_path / "none")
+
+
+def test_round_trip_export_then_import_keeps_f_star_and_mass(tmp_path: Path, helpers: SimpleNamespace) -> None:
+    source = Pool(tmp_path / "measured")
+    for position, object_id in enumerate(("egg", "mustard", "foam_brick", "tennis_ball")):
+        helpers.measure(source, object_id, n_trials=1, f_star_n=0.25 * (3 * position + 1))
+    export_pool(source.root, tmp_path / "export", "expforce-csv")
+    summary = import_expforce_csv(tmp_path / "imported", tmp_path / "export" / "pool.csv")
+    assert summary.unknown_category == [] and summary.without_image == []
+    before, after = _table(source.root), _table(tmp_path / "imported")
+    assert sorted(before) == sorted(after)
+    for object_id in before:
+        assert after[object_id]["f_star_n"] == before[object_id]["f_star_n"]
+        assert after[object_id]["mass_g"] == before[object_id]["mass_g"]
+        assert after[object_id]["category"] == before[object_id]["category"]
+        assert after[object_id]["source"] == IMPORTED_SOURCE
+        assert Path(str(after[object_id]["image_path"])).read_bytes() == Path(
+            str(before[object_id]["image_path"])).read_bytes()
+
+
+def test_the_pool_stays_strict_for_other_sources(tmp_path: Path, helpers: SimpleNamespace) -> None:
+    pool = Pool(tmp_path / "pool")
+    with pool.begin_session("egg") as builder:
+        record = helpers.make_record("egg", [helpers.write_trial_files(builder, 0, n_tactile=2)])
+        with pytest.raises(PoolError, match="only 'imported' sessions have a session-level 'image'"):
+            builder.commit({**record, "image": None})
+        with pytest.raises(PoolError, match="'log'"):
+            builder.commit({**record, "trials": [{**record["trials"][0], "log": None}]})
+        with pytest.raises(PoolError, match="an 'imported' session has no trials"):
+            builder.commit({**record, "source": IMPORTED_SOURCE})
+        with pytest.raises(PoolError, match="does not exist"):
+            builder.commit({**record, "source": IMPORTED_SOURCE, "trials": [], "image": "images/none.png"})
