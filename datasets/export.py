@@ -14,9 +14,10 @@ gives it), with the latest description and the pre-grasp image:
 
 Every export also writes ``manifest.json``: the format, the units, the protocol parameters the sessions were
 measured under, the tool's version, what was left out and why, and the folds. With ``folds=K`` it writes K-fold
-cross-validation splits, ``folds/fold-<k>.json`` (k = 0..K-1), each with a ``query`` and a ``pool`` list of keys:
-every object is a query exactly once and never in the pool of its own fold; the split is a function of the seed
-and the set of ids only.
+cross-validation splits, ``folds/fold-<k>.json`` (k = 0..K-1), each with a ``query`` and a ``pool`` list of keys
+(the ids; the CSV's Object values for expforce-csv): every object is a query exactly once and never in the pool of
+its own fold. The split is :func:`kfold_splits` of the ids, so it is a function of the seed and the set of ids
+only, the same in every format and the same that ``collect evaluate --folds K --seed N`` scores.
 
 Sessions measured under different protocol parameters are not mixed unless asked (``allow_mixed_protocols``):
 a pool measured at 5 mm/s and one at 2 mm/s are different experiments. The parameters that only bound a trial
@@ -309,10 +310,12 @@ def export_pool(
         keys = _write_format(tmp, fmt, rows, summary)
         if folds is not None:
             (tmp / FOLDS_DIR).mkdir()
-            for k, split in enumerate(kfold_splits(keys, folds, seed)):
+            # Split the ids, whatever the format, so that every format (and `collect evaluate`) has the same folds.
+            for k, split in enumerate(kfold_splits(list(keys), folds, seed)):
                 name = f"{FOLDS_DIR}/fold-{k}.json"
                 document = {"fold": k, "folds": folds, "seed": seed,
-                            "key": "Object" if fmt == "expforce-csv" else "id", **split}
+                            "key": "Object" if fmt == "expforce-csv" else "id",
+                            "query": [keys[i] for i in split["query"]], "pool": [keys[i] for i in split["pool"]]}
                 (tmp / name).write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
                 summary.folds.append(name)
         manifest = {
@@ -342,8 +345,9 @@ def export_pool(
     return summary
 
 
-def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: ExportSummary) -> list[str]:
-    """Write the format's files into tmp; fill summary.exported and the image lists; return the fold keys."""
+def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: ExportSummary) -> dict[str, str]:
+    """Write the format's files into tmp; fill summary.exported and the image lists; return each exported id's key
+    in the format (the id, or the CSV's Object value)."""
     if fmt == "expforce-csv":
         massless = [row["id"] for row in rows if row["mass_g"] is None]
         if massless:
@@ -352,7 +356,8 @@ def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: Expo
     images_dir = tmp / "images" if fmt == "jsonl" else tmp
     images_dir.mkdir(exist_ok=True)
     names = _csv_object_names(rows)
-    records, keys = [], []
+    records: list[dict[str, Any]] = []
+    keys: dict[str, str] = {}
     for row in rows:
         source = row["image_source"]
         image: str | None = None
@@ -370,15 +375,15 @@ def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: Expo
         if fmt == "jsonl":
             records.append({**record, "image": image, "f_star_n": row["f_star_n"],
                             "trial_forces_n": row["trial_forces_n"], "source": row["source"]})
-            keys.append(row["id"])
+            keys[row["id"]] = row["id"]
         elif fmt == "imagefolder":
             records.append({"file_name": image, **record, "f_star_n": row["f_star_n"],
                             "trial_forces_n": row["trial_forces_n"], "source": row["source"]})
-            keys.append(row["id"])
+            keys[row["id"]] = row["id"]
         else:
             records.append({"Object": names[row["id"]], "Image": image or "", "Mass": repr(row["mass_g"]),
                             "Gripping Force": repr(row["f_star_n"])})
-            keys.append(names[row["id"]])
+            keys[row["id"]] = names[row["id"]]
     if not summary.exported:
         raise ConfigurationError("no object to export: none of the objects with an F* has an image, which "
                                  f"{fmt} needs ({_few(summary.left_out_no_image)})")

@@ -168,8 +168,13 @@ def test_folds_are_written_deterministically_and_checked(pool_root: Path, tmp_pa
     assert sorted(q for f in folds for q in f["query"]) == sorted(MEASURED)
     assert all(not set(f["query"]) & set(f["pool"]) for f in folds)
     assert _manifest(tmp_path / "a")["folds"] == {"k": 3, "seed": 7, "files": first.folds}
-    csv_folds = export_pool(pool_root, tmp_path / "c", "expforce-csv", folds=2)
-    assert json.loads((tmp_path / "c" / csv_folds.folds[0]).read_text())["key"] == "Object"
+    csv_folds = export_pool(pool_root, tmp_path / "c", "expforce-csv", folds=3, seed=7)
+    names = {object_id: load_catalog()[object_id].name for object_id in MEASURED}
+    for fold, path in zip(folds, csv_folds.folds, strict=True):  # the same split, keyed by the CSV's Object
+        in_csv = json.loads((tmp_path / "c" / path).read_text())
+        assert in_csv["key"] == "Object" and in_csv["query"] == [names[i] for i in fold["query"]]
+        assert in_csv["pool"] == [names[i] for i in fold["pool"]]
+    assert [{"query": f["query"], "pool": f["pool"]} for f in folds] == kfold_splits(list(MEASURED), 3, 7)
     with pytest.raises(ConfigurationError, match="at least 6 objects"):
         export_pool(pool_root, tmp_path / "d", "jsonl", folds=6)
     assert not (tmp_path / "d").exists()
