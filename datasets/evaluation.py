@@ -172,8 +172,8 @@ def read_predictions(path: Path) -> pd.DataFrame:
     """Read a predictions CSV: a header with columns ``id`` and ``predicted_force_n`` (others are ignored), then one
     row per object. Returns a DataFrame with columns id, predicted_force_n (N) and line (the file's line number).
 
-    Raises ConfigurationError naming the file and line for a missing file or column, an empty id, a value that is
-    not a finite non-negative number, or an id given twice.
+    Raises ConfigurationError naming the file and line (``FILE:LINE: ...``, as the import's errors) for a missing
+    file or column, an empty id, a value that is not a finite non-negative number, or an id given twice.
     """
     import pandas as pd
 
@@ -192,7 +192,7 @@ def read_predictions(path: Path) -> pd.DataFrame:
     names = [cell.strip() for cell in header]
     missing = [c for c in PREDICTION_COLUMNS if c not in names]
     if missing:
-        raise ConfigurationError(f"{path}: line 1: the header lacks column(s) {', '.join(missing)} "
+        raise ConfigurationError(f"{path}:1: the header lacks column(s) {', '.join(missing)} "
                                  f"(got {', '.join(names)})")
     id_at, force_at = names.index("id"), names.index("predicted_force_n")
     rows: list[tuple[str, float, int]] = []
@@ -200,7 +200,7 @@ def read_predictions(path: Path) -> pd.DataFrame:
     for line_number, cells in enumerate(reader, start=2):
         if not any(cell.strip() for cell in cells):
             continue  # blank line
-        where = f"{path}: line {line_number}"
+        where = f"{path}:{line_number}"
         if len(cells) <= max(id_at, force_at):
             raise ConfigurationError(f"{where}: {len(cells)} field(s), expected at least {len(names)}")
         object_id = cells[id_at].strip()
@@ -237,8 +237,8 @@ def evaluate_predictions(predictions: pd.DataFrame, pool_table: pd.DataFrame, me
     known = set(table["id"])
     for row in predictions.itertuples(index=False):
         if row.id not in known:
-            line = f"line {row.line}: " if "line" in predictions.columns else ""
-            raise ConfigurationError(f"{source}: {line}{row.id!r} is not a measured object of the pool "
+            where = f"{source}:{row.line}" if "line" in predictions.columns else source
+            raise ConfigurationError(f"{where}: {row.id!r} is not a measured object of the pool "
                                      f"({len(known)} objects have an F*)")
     absent = sorted(known - set(predictions["id"]))
     if absent:

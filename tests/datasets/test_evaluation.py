@@ -80,15 +80,15 @@ def test_read_predictions_accepts_extra_columns_blank_lines_and_a_bom(tmp_path: 
 
 @pytest.mark.parametrize(("text", "message"), [
     ("", "empty predictions file"),
-    ("id,force\negg,1\n", r"line 1: the header lacks column\(s\) predicted_force_n"),
+    ("id,force\negg,1\n", r":1: the header lacks column\(s\) predicted_force_n"),
     ("id,predicted_force_n\n", "no predictions after the header"),
-    ("id,predicted_force_n\negg,1.0\nmug,strong\n", r"line 3: predicted_force_n 'strong' of 'mug' is not a number"),
-    ("id,predicted_force_n\negg,1.0\nmug,\n", r"line 3: predicted_force_n '' of 'mug' is not a number"),
-    ("id,predicted_force_n\n,1.0\n", "line 2: empty id"),
-    ("id,predicted_force_n\negg\n", "line 2: 1 field"),
-    ("id,predicted_force_n\negg,-0.5\n", r"line 2: predicted_force_n of 'egg' must be a finite force >= 0 N"),
-    ("id,predicted_force_n\negg,nan\n", "line 2: .* must be a finite force"),
-    ("id,predicted_force_n\negg,1\nmug,2\negg,3\n", r"line 4: 'egg' is predicted twice \(first on line 2\)"),
+    ("id,predicted_force_n\negg,1.0\nmug,strong\n", r":3: predicted_force_n 'strong' of 'mug' is not a number"),
+    ("id,predicted_force_n\negg,1.0\nmug,\n", r":3: predicted_force_n '' of 'mug' is not a number"),
+    ("id,predicted_force_n\n,1.0\n", ":2: empty id"),
+    ("id,predicted_force_n\negg\n", ":2: 1 field"),
+    ("id,predicted_force_n\negg,-0.5\n", r":2: predicted_force_n of 'egg' must be a finite force >= 0 N"),
+    ("id,predicted_force_n\negg,nan\n", ":2: .* must be a finite force"),
+    ("id,predicted_force_n\negg,1\nmug,2\negg,3\n", r":4: 'egg' is predicted twice \(first on line 2\)"),
 ])
 def test_read_predictions_errors_name_the_line(tmp_path: Path, text: str, message: str) -> None:
     path = write(tmp_path / "p.csv", text)
@@ -124,7 +124,7 @@ def test_evaluate_predictions_overall_and_per_category(tmp_path: Path) -> None:
 
 def test_evaluate_predictions_unknown_and_missing_ids(tmp_path: Path) -> None:
     unknown = read_predictions(write(tmp_path / "u.csv", "id,predicted_force_n\negg,2\ncup,1\nbox,7\ndrill,7\n"))
-    with pytest.raises(ConfigurationError, match=r"u.csv: line 5: 'drill' is not a measured object of the pool"):
+    with pytest.raises(ConfigurationError, match=r"u.csv:5: 'drill' is not a measured object of the pool"):
         evaluate_predictions(unknown, pool_table(SMALL), source=str(tmp_path / "u.csv"))
     missing = read_predictions(write(tmp_path / "m.csv", "id,predicted_force_n\negg,2\n"))
     with pytest.raises(ConfigurationError, match=r"no prediction for 2 measured object\(s\) of the pool: box, cup"):

@@ -1,0 +1,183 @@
+"""`collect report`, `collect log plot` and `collect evaluate`: what a pool and its logs show, and how well a force
+predictor (or a baseline) does against the pool's F*.
+
+The commands are plain functions; the `collect` app registers them (see forcepool.collector.cli):
+
+    app.command("report")(report_command)
+    app.add_typer(log_app, name="log")
+    app.command("evaluate")(evaluate_command)
+
+The work is done in forcepool.datasets.report, .log_plot and .evaluation, which import matplotlib and pandas only
+when a command runs, so that `collect` starts fast.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Optional
+
+import typer
+from rich.table import Table
+
+from forcepool.collector.cli_support import EXIT_OK, exits_cleanly, out_console
+from forcepool.protocols.errors import ConfigurationError
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["evaluate_command", "log_app", "log_plot_command", "report_command"]
+
+log_app = typer.Typer(help="The trial logs (MCAP, one per trial).", no_args_is_help=True)
+
+_out = out_console
+
+_PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
+_JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
+
+
+def _print_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")
+
+
+def _number(value: Any, digits: int = 2) -> str:
+    if isinstance(value, float) and math.isnan(value):
+        return "-"
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    """A DataFrame's rows as plain JSON data (NaN as null)."""
+    return [{k: (None if isinstance(v, float) and math.isnan(v) else v.item() if hasattr(v, "item") else v)
+             for k, v in row.items()} for row in frame.to_dict(orient="records")]
+
+
+# -- collect report -----------------------------------------------------------------------------------------------
+@exits_cleanly
+def report_command(
+    pool: Path = _PoolOption,
+    out: Path = typer.Option(..., "--out", help="The directory to write the figures and tables into."),
+    json_output: bool = _JsonOption,
+) -> int:
+    """Write the pool's report: PNG figures (F* against mass with lines of constant friction coefficient, F* per
+    category, the spread of each object's trial forces) and the table per category as CSV and markdown.
+
+    The table (count, F* range, failures of the automatic protocol, teleoperation share) is also printed.
+    """
+    from forcepool.datasets.report import write_report
+
+    report = write_report(pool, out)
+    if json_output:
+        _print_json({"out": str(report.out_dir), "figures": {k: str(v) for k, v in report.figures.items()},
+                     "files": {k: str(v) for k, v in report.files.items()},
+                     "categories": _records(report.categories)})
+        return EXIT_OK
+    table = Table(title=f"pool {pool}/ per category (forces in N)", show_edge=False, pad_edge=False)
+    for index, heading in enumerate(("category", "objects", "measured", "F* range", "failures", "pending",
+                                     "teleop %")):
+        table.add_column(heading, justify="left" if index == 0 else "right", no_wrap=True)
+    for row in report.categories.itertuples(index=False):
+        f_star_range = "-" if row.measured == 0 else f"{row.f_star_min_n:.2f}-{row.f_star_max_n:.2f}"
+        table.add_row(row.category, str(row.objects), str(row.measured), f_star_range, str(row.failures),
+                      str(row.pending), _number(row.teleop_pct, 0), style="bold" if row.category == "all" else None)
+    _out.print(table)
+    for path in [*report.figures.values(), *report.files.values()]:
+        _out.print(f"wrote {path}", markup=False, highlight=False)
+    return EXIT_OK
+
+
+# -- collect log plot ---------------------------------------------------------------------------------------------
+@exits_cleanly
+def log_plot_command(
+    log: Path = typer.Argument(..., help="The trial's MCAP log, e.g. pool/objects/ID/sessions/S/logs/trial-1.mcap."),
+    out: Optional[Path] = typer.Option(
+        None, "--out", help="The PNG to write (default: <object>-<session>-trial-<n>.png in the current directory)."
+    ),
+) -> int:
+    """Draw one trial as a PNG: grasp force per finger, slip events, tightenings, gap and lift height against time."""
+    from forcepool.datasets.log_plot import plot_trial_log
+
+    path = plot_trial_log(log, out)
+    _out.print(f"wrote {path}", markup=False, highlight=False)
+    return EXIT_OK
+
+
+log_app.command("plot")(log_plot_command)
+
+
+# -- collect evaluate ---------------------------------------------------------------------------------------------
+def _scores_table(scores: pd.DataFrame, title: str, first: str) -> Table:
+    """A rich table of scores rows, labelled by their method or their category (first)."""
+    table = Table(title=title, caption="MAE and RMSE in N; shares of the predictions in %", show_edge=False,
+                  pad_edge=False)
+    for index, heading in enumerate((first, "n", "MAE", "RMSE", "Appropriate", "Overestimate", "Insufficient")):
+        table.add_column(heading, justify="left" if index == 0 else "right", no_wrap=True)
+    for row in scores.itertuples(index=False):
+        table.add_row(row.method if first == "method" else row.category, str(row.n), f"{row.mae_n:.3f}",
+                      f"{row.rmse_n:.3f}", f"{row.appropriate_pct:.1f}", f"{row.overestimate_pct:.1f}",
+                      f"{row.insufficient_pct:.1f}", style="bold" if first == "category" and row.category == "all"
+                      else None)
+    return table
+
+
+@exits_cleanly
+def evaluate_command(
+    predictions: Optional[Path] = typer.Option(
+        None, "--predictions", help="A CSV with columns id,predicted_force_n (N), one row per measured object."
+    ),
+    baseline: Optional[str] = typer.Option(
+        None, "--baseline",
+        help="Score a built-in baseline under K-fold cross-validation: median, exp-force-avg, random-exp, "
+        "mass-regression, or all.",
+    ),
+    folds: int = typer.Option(5, "--folds", help="Cross-validation folds (baselines)."),
+    k: int = typer.Option(7, "--k", help="Experiences averaged per prediction (exp-force-avg, random-exp)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the fold split and of random-exp (same seed, same scores)."),
+    per_category: bool = typer.Option(False, "--per-category", help="Also score baselines per category."),
+    pool: Path = _PoolOption,
+    csv_out: Optional[Path] = typer.Option(None, "--csv", help="Also write the table as CSV to this file."),
+    json_output: bool = _JsonOption,
+) -> int:
+    """Score grasp-force predictions against the pool's F*: MAE and RMSE, and the shares of Appropriate,
+    Overestimate and Insufficient predictions by the paper's definition, applied offline.
+
+    Insufficient: predicted < F*. Overestimate: predicted > 3 F* or > F* + 4 N. Appropriate: otherwise. With
+    --predictions, scores a predictor's CSV overall and per category; with --baseline, scores built-in baselines
+    under K-fold cross-validation (every object a query exactly once, never in its own fold's pool).
+    """
+    from forcepool.datasets.evaluation import (
+        evaluate_baselines,
+        evaluate_predictions,
+        read_predictions,
+        write_scores_csv,
+    )
+    from forcepool.datasets.pool import load_pool_table
+
+    if (predictions is None) == (baseline is None):
+        raise ConfigurationError("give either --predictions FILE or --baseline NAME (one of them)")
+    if predictions is not None:
+        predicted = read_predictions(predictions)  # the file's own errors first, before the pool is read
+        scores = evaluate_predictions(predicted, load_pool_table(pool), method=predictions.name,
+                                      source=str(predictions))
+        title, first = f"{predictions} against pool {pool}/", "category"
+    else:
+        assert baseline is not None
+        scores = evaluate_baselines(load_pool_table(pool), baseline, folds=folds, k=k, seed=seed,
+                                    per_category=per_category)
+        title = f"baselines on pool {pool}/: {folds}-fold cross-validation, k = {k}, seed {seed}"
+        first = "method"
+    if csv_out is not None:
+        write_scores_csv(scores, csv_out)
+    if json_output:
+        _print_json({"scores": _records(scores), "csv": str(csv_out) if csv_out else None})
+        return EXIT_OK
+    overall = scores[scores["category"] == "all"]
+    _out.print(_scores_table(overall if first == "method" else scores, title, first))
+    if first == "method" and per_category:
+        for method, rows in scores[scores["category"] != "all"].groupby("method", sort=False):
+            _out.print(_scores_table(rows, f"{method} per category", "category"))
+    if csv_out is not None:
+        _out.print(f"wrote {csv_out}", markup=False, highlight=False)
+    return EXIT_OK
