@@ -1,0 +1,74 @@
+"""Options and helpers shared by the teleop, pending and grasp commands (the same options `collect run` has).
+
+Defined here rather than imported from forcepool.collector.cli, which registers these commands and so imports
+their modules.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+from forcepool.collector.params import ProtocolParams
+from forcepool.datasets.catalog import CatalogObject, load_catalog
+from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
+from forcepool.drivers.rig_file import RigSpec
+from forcepool.protocols.errors import ConfigurationError
+
+CatalogOption = typer.Option(
+    None, "--catalog", help="A TOML catalog of your own objects, added to the built-in one (repeatable)."
+)
+PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
+JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
+RigOption = typer.Option(
+    DEFAULT_RIG, "--rig",
+    help="The rig: a name (sim, the built-in simulation; emulated, the real drivers against emulated devices) "
+    "or the path of a rig file (TOML).",
+)
+SeedOption = typer.Option(0, "--seed", help="Seed of the simulated sensor noise (same seed, same result).")
+ProtocolOption = typer.Option(
+    None, "--protocol", help="A TOML file of protocol parameters (lift_height_mm, lift_speed_mm_s, ...)."
+)
+ForceLimitOption = typer.Option(
+    None, "--force-limit-n",
+    help="The grasp force no command may exceed, in newtons (default: the rig file's, else the protocol "
+    f"file's, else {DEFAULT_FORCE_LIMIT_N:g}); never above a rig file's own limit.",
+)
+
+
+def lookup_object(files: Optional[list[Path]], object_id: str) -> CatalogObject:
+    """The catalog object with this id (built-in catalog plus files); an unknown id is a ConfigurationError."""
+    catalog = load_catalog(list(files or []))
+    try:
+        return catalog.get(object_id)
+    except ConfigurationError as error:
+        raise ConfigurationError(f"{error} (`collect objects list` shows them all)") from None
+
+
+def resolve_force_limit_n(rig_spec: RigSpec, requested_n: Optional[float], protocol_n: float) -> float:
+    """The force limit to run with: --force-limit-n, else the rig file's, else the protocol's; never above the
+    rig file's, which is the hardware's own limit (the same rule as `collect run`)."""
+    rig_limit_n = rig_spec.force_limit_n
+    if requested_n is None:
+        return rig_limit_n if rig_limit_n is not None else protocol_n
+    if rig_limit_n is not None and requested_n > rig_limit_n:
+        raise ConfigurationError(
+            f"--force-limit-n {requested_n:g} N exceeds the force limit of rig file {rig_spec.source} "
+            f"({rig_limit_n:g} N)"
+        )
+    return requested_n
+
+
+def protocol_params(protocol: Optional[Path], rig_spec: RigSpec, force_limit_n: Optional[float]) -> ProtocolParams:
+    """The protocol parameters (defaults or a TOML file) with the resolved force limit."""
+    params = ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()
+    return params.with_overrides(force_limit_n=resolve_force_limit_n(rig_spec, force_limit_n, params.force_limit_n))
+
+
+def print_json(data: Any) -> None:
+    """One JSON document on stdout."""
+    sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")
