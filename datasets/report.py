@@ -272,7 +272,7 @@ def _plot_trial_spread(objects: pd.DataFrame, pool_table: pd.DataFrame, colours:
 
         shown = _ordered(set(objects["category"]))
         axes.legend([Line2D([], [], marker="o", linestyle="", color=colours[c]) for c in shown], shown, fontsize=7,
-                    loc="lower right")
+                    loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: no object's row is hidden
     axes.set_yticks(range(count))
     axes.set_yticklabels([str(i) for i in objects["id"]], fontsize=7)
     axes.set_ylim(-0.7, max(count, 1) - 0.3)
