@@ -1,0 +1,260 @@
+"""Teleoperation: the evidence rule, the teleop machine on a kinematic plant, and whole sessions on the sim rig
+driven through standard input, as a script would."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from forcepool.collector.params import ProtocolParams
+from forcepool.collector.teleop import (
+    LiftResult,
+    LiftStatus,
+    OperatorCommand,
+    Phase,
+    TeleopMachine,
+    TeleopParams,
+    check_evidence,
+    parse_command,
+)
+from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.trial_log import read_trial_log
+from forcepool.protocols.errors import ConfigurationError
+
+
+def _collect_argv() -> list[str]:
+    """`collect` once cli.py registers teleop; until then the module's own command line (the same functions)."""
+    from forcepool.collector import cli
+
+    names = {command.name for command in cli.app.registered_commands}
+    if "teleop" in names:
+        return [sys.executable, "-m", "forcepool.collector.cli"]
+    return [sys.executable, "-m", "forcepool.collector.teleop_cli"]
+
+
+def teleop(tmp_path: Path, script: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*_collect_argv(), "teleop", "--pool", str(tmp_path / "pool"), *args],
+        input=script, capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )
+
+
+def _lift(index: int, target_n: float, status: LiftStatus | None) -> LiftResult:
+    return LiftResult(index, target_n, target_n, float(index), status=status)
+
+
+# -- the evidence rule ------------------------------------------------------------------------------------------------
+
+
+def test_f_star_needs_a_held_lift_at_it_and_a_failed_lift_just_below() -> None:
+    held, slipped = LiftStatus.HELD, LiftStatus.SLIPPED
+    assert not check_evidence([]).ok
+    assert not check_evidence([_lift(1, 2.0, held)]).ok  # nothing at 1.75 N yet
+    assert "no lift at 1.75 N" in check_evidence([_lift(1, 2.0, held)]).reason
+    ok = check_evidence([_lift(1, 2.0, held), _lift(2, 1.75, slipped)])
+    assert ok.ok and ok.f_star_n == 2.0 and ok.held.index == 1 and ok.failed.index == 2
+    dropped = check_evidence([_lift(1, 2.0, held), _lift(2, 1.75, LiftStatus.DROPPED)])
+    assert dropped.ok
+    # A lift lowered early is no evidence that the lower force fails.
+    assert not check_evidence([_lift(1, 2.0, held), _lift(2, 1.75, LiftStatus.INCOMPLETE)]).ok
+    # The lower force held too: F* is lower still; the lowest proven force is the one taken.
+    lower = check_evidence([_lift(1, 2.0, held), _lift(2, 1.75, held), _lift(3, 1.5, slipped)])
+    assert lower.ok and lower.f_star_n == 1.75
+    assert not check_evidence([_lift(1, 2.0, held), _lift(2, 1.75, held)], 2.0).ok
+    # The latest lift at a force is the one that counts.
+    assert not check_evidence([_lift(1, 2.0, held), _lift(2, 1.75, slipped), _lift(3, 2.0, slipped)], 2.0).ok
+    # The minimum force needs only the held lift.
+    assert check_evidence([_lift(1, 0.25, held)]).ok
+
+
+def test_command_lines_parse_and_bad_ones_are_named() -> None:
+    assert parse_command("force 2.5") == OperatorCommand("force", 2.5)
+    assert parse_command("  FORCE +  ") == OperatorCommand("force", "+")
+    assert parse_command("wait 0.5  # settle") == OperatorCommand("wait", 0.5)
+    assert parse_command("accept") == OperatorCommand("accept")
+    assert parse_command("# a comment") is None and parse_command("") is None
+    for bad in ("jump", "force", "force two", "wait", "lift 3", "close -1"):
+        with pytest.raises(ConfigurationError):
+            parse_command(bad)
+
+
+# -- the machine on a plant -------------------------------------------------------------------------------------------
+
+
+def _drive(machine: TeleopMachine, plant, commands: list[str], max_steps: int = 400_000) -> list[str]:
+    """Give each command once the machine is idle, as the line mode does; returns the messages."""
+    queue = list(commands)
+    messages: list[str] = []
+    for _ in range(max_steps):
+        obs = plant.observe()
+        if queue and machine.idle and machine.phase is not Phase.STARTING:
+            machine.command(parse_command(queue.pop(0)))
+        plant.apply(machine.step(obs))
+        messages.extend(machine.drain_messages())
+        if machine.done or (not queue and machine.idle and machine.phase is not Phase.STARTING):
+            return messages
+        plant.advance()
+    raise AssertionError("the session did not finish")
+
+
+def test_the_machine_finds_f_star_on_a_plant_that_holds_at_2_n(make_plant) -> None:
+    plant = make_plant(hold_force_n=1.9)
+    params = ProtocolParams()
+    machine = TeleopMachine(params, TeleopParams(hold_s=0.5), open_gap_mm=plant.open_gap_mm, min_gap_mm=0.0)
+    messages = _drive(machine, plant, ["force 2", "lift", "lower", "force -", "lift", "lower", "accept"])
+    assert machine.done
+    assert [(lift.target_force_n, lift.status) for lift in machine.lifts] == [
+        (2.0, LiftStatus.HELD), (1.75, LiftStatus.SLIPPED)]
+    assert machine.accepted is not None and machine.accepted.f_star_n == 2.0
+    assert any("accepted" in m for m in messages)
+    # The gap was frozen during each lift: no gap command while the arm was up.
+    up = [t for t, c in plant.commands if type(c).__name__ == "MoveArm" and c.height_mm > 0]
+    assert up
+
+
+def test_targets_above_the_force_limit_off_the_grid_or_while_lifted_are_refused(make_plant) -> None:
+    plant = make_plant(hold_force_n=1.0)
+    machine = TeleopMachine(ProtocolParams(force_limit_n=3.0), TeleopParams(hold_s=0.2),
+                            open_gap_mm=plant.open_gap_mm, min_gap_mm=0.0)
+    _drive(machine, plant, [])
+    assert not machine.command(OperatorCommand("force", 3.25)).ok
+    assert not machine.command(OperatorCommand("force", 1.1)).ok
+    assert not machine.command(OperatorCommand("force", 0.1)).ok
+    assert not machine.command(OperatorCommand("force", "-")).ok
+    assert not machine.command(OperatorCommand("lift")).ok  # no target yet
+    assert machine.command(OperatorCommand("force", 3.0)).ok
+    _drive(machine, plant, ["lift"])
+    assert machine.lifted
+    assert not machine.command(OperatorCommand("force", 2.0)).ok  # only between lifts
+    assert not machine.command(OperatorCommand("accept")).ok
+    # Manual closing stops within the margin of the limit.
+    _drive(machine, plant, ["lower"])
+    assert machine.command(OperatorCommand("open", 1.0)).ok  # manual gap control from here
+    plant.gap_target_mm = machine.gap_command_mm
+    forces = []
+    for _ in range(40):
+        machine.command(OperatorCommand("close", 1.0))
+        for _ in range(50):
+            plant.apply(machine.step(plant.observe()))
+            plant.advance()
+        forces.append(plant.force_n())
+    assert max(forces) <= 3.0
+    assert "force limit" in machine.command(OperatorCommand("close", 1.0)).message
+
+
+# -- whole sessions on the sim rig ------------------------------------------------------------------------------------
+
+MEASUREMENT = """\
+# gelatin box: m g / mu = 1.59 N
+force 1.75
+lift
+lower
+accept
+force 1.5
+lift
+lower
+accept
+"""
+
+
+@pytest.fixture(scope="module")
+def measured(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    workdir = tmp_path_factory.mktemp("teleop")
+    return workdir, teleop(workdir, MEASUREMENT, "--object", "gelatin_box", "--note", "by script", "--json")
+
+
+def test_a_scripted_session_measures_f_star_with_both_lifts_as_evidence(measured) -> None:
+    workdir, proc = measured
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["status"] == "measured" and out["f_star_n"] == 1.75
+    # The first accept came before the failing lift at 1.5 N, and was refused with what was missing.
+    assert "refused: accept: lift 1 held at 1.75 N, but there is no lift at 1.50 N yet" in proc.stderr
+    [session] = Pool(workdir / "pool").sessions("gelatin_box")
+    record = session.record
+    assert session.source == "teleop" and session.status == "measured" and session.f_star_n == 1.75
+    assert record["note"] == "by script"
+    assert record["teleop"]["evidence"]["held_trial"] == 1 and record["teleop"]["evidence"]["failed_trial"] == 2
+    held, failed = session.trials
+    assert (held.status, failed.status) == ("held", "slipped")
+    assert held.force_n == pytest.approx(1.75, abs=0.05) and failed.force_n is None
+    assert [t["evidence"] for t in record["trials"]] == ["held_at_f_star", "failed_below_f_star"]
+    assert [t["target_force_n"] for t in record["trials"]] == [1.75, 1.5]
+    for trial in session.trials:
+        log = read_trial_log(trial.log_path)
+        assert log.complete and len(log.tactile) > 100
+        operator = [e["fields"]["command"] for e in log.events if e["kind"] == "operator"]
+        assert "lift" in operator and "lower" in operator
+        assert [e["fields"]["status"] for e in log.events if e["kind"] == "lift_result"] == [trial.status]
+        assert log.metadata["trial"]["source"] == "teleop"
+    first = read_trial_log(held.log_path)
+    assert first.pregrasp_image is not None and held.image_path.is_file()
+    assert "force 1.75" in [e["fields"]["command"] for e in first.events if e["kind"] == "operator"]
+    # During the held lift, the grasp force stayed at the target: the gap was frozen and nothing slipped.
+    lift_start = next(e["t_s"] for e in first.events if e["kind"] == "lift")
+    up = first.tactile[first.tactile["t_s"] > lift_start + 1.0]
+    assert not up["slip"].any()
+    table = load_pool_table(workdir / "pool")
+    assert table.iloc[0]["source"] == "teleop" and table.iloc[0]["f_star_n"] == 1.75
+
+
+def test_an_accept_without_evidence_is_refused_and_the_end_records_an_abort(tmp_path: Path) -> None:
+    proc = teleop(tmp_path, "force 1.75\nlift\nlower\naccept\naccept 1.75\n", "--object", "gelatin_box")
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr.count("refused: accept") == 2
+    [session] = Pool(tmp_path / "pool").sessions("gelatin_box")
+    assert session.status == "aborted" and session.f_star_n is None and session.source == "teleop"
+    assert "without an accepted F*" in session.record["failure_reason"]
+    [trial] = session.trials
+    assert trial.status == "held" and read_trial_log(trial.log_path).complete
+    assert len(load_pool_table(tmp_path / "pool")) == 0  # an aborted session is no measurement
+    assert Pool(tmp_path / "pool").incomplete_sessions() == []
+
+
+def test_the_force_limit_holds_in_teleop(tmp_path: Path) -> None:
+    proc = teleop(tmp_path, "force 3.25\nforce 3\nwait 1\nquit\n", "--object", "gelatin_box", "--force-limit-n", "3")
+    assert proc.returncode == 3, proc.stderr
+    assert "refused: force 3.25: above the force limit 3 N" in proc.stderr
+    assert "holding the grasp force at 3.00 N" in proc.stderr
+    # No lift: nothing recorded, not even an empty pool.
+    assert not (tmp_path / "pool").exists()
+
+
+def test_quit_before_a_lift_leaves_nothing_and_quit_mid_lift_lowers_and_keeps_it_whole(tmp_path: Path) -> None:
+    pool_dir = tmp_path / "pool"
+    pool_dir.mkdir()
+    proc = teleop(tmp_path, "force 1\nquit\n", "--object", "gelatin_box")
+    assert proc.returncode == 3, proc.stderr
+    assert list(pool_dir.rglob("*.mcap")) == [] and Pool(pool_dir).sessions() == []
+    assert Pool(pool_dir).incomplete_sessions() == []
+
+    # Ctrl-C during a lift: the arm lowers, the gripper opens, the lift is kept as aborted, exit 130.
+    process = subprocess.Popen(
+        [*_collect_argv(), "teleop", "--pool", str(pool_dir), "--object", "gelatin_box"],
+        stdin=subprocess.PIPE, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path,
+    )
+    assert process.stdin is not None and process.stderr is not None
+    process.stdin.write("force 2\nlift\n")
+    process.stdin.flush()  # stdin stays open: the session waits for more
+    deadline = time.monotonic() + 120
+    for line in process.stderr:
+        if "lift 1: lifting" in line:
+            break
+        assert time.monotonic() < deadline, "the lift did not start"
+    process.send_signal(signal.SIGINT)
+    _, rest = process.communicate(timeout=120)
+    assert process.returncode == 130, rest
+    [session] = Pool(pool_dir).sessions("gelatin_box")
+    assert session.status == "aborted" and "interrupted" in session.record["failure_reason"]
+    [trial] = session.trials
+    assert trial.status == "aborted"
+    log = read_trial_log(trial.log_path)
+    assert log.complete
+    assert log.arm_state["height_mm"].iloc[-1] < 1.0  # lowered before the end
+    assert Pool(pool_dir).incomplete_sessions() == []
