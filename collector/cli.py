@@ -13,6 +13,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
+from forcepool.collector.analysis_cli import evaluate_command, log_app, report_command
 from forcepool.collector.calibrate_cli import calibrate_app
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
 from forcepool.collector.cli_support import (
@@ -45,8 +46,7 @@ objects_app = typer.Typer(help="The object catalog.", no_args_is_help=True)
 pool_app = typer.Typer(help="The experience pool.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 app.add_typer(pool_app, name="pool")
-app.add_typer(emulate_app, name="emulate")
-app.add_typer(calibrate_app, name="calibrate")
+
 
 _err = err_console
 _out = out_console
@@ -293,6 +293,14 @@ def doctor(
             if check.hint:
                 _out.print(f"  hint: {check.hint}", markup=False, highlight=False)
     return EXIT_OK if healthy else EXIT_DEVICE_FAULT
+
+
+# The commands defined in their own modules, in the order `collect --help` lists them after the ones above.
+app.command("report")(report_command)
+app.add_typer(log_app, name="log")
+app.command("evaluate")(evaluate_command)
+app.add_typer(emulate_app, name="emulate")
+app.add_typer(calibrate_app, name="calibrate")
 
 
 def main() -> None:
