@@ -22,6 +22,7 @@ from forcepool.collector.cli_options import (
     lookup_object,
     print_json,
     protocol_params,
+    reflow,
 )
 from forcepool.collector.cli_support import EXIT_DEVICE_FAULT, err_console, exits_cleanly, out_console
 from forcepool.collector.display import CampaignDisplay
@@ -132,6 +133,9 @@ def grasp_command(
                           f"F* {r['f_star_n']:g} N", markup=False)
         out_console.print(f"check: {check.check_dir}", markup=False)
     return grasp_exit_code(check)
+
+
+grasp_command.__doc__ = reflow(grasp_command.__doc__ or "")
 
 
 if __name__ == "__main__":

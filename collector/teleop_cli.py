@@ -26,6 +26,7 @@ from forcepool.collector.cli_options import (
     lookup_object,
     print_json,
     protocol_params,
+    reflow,
 )
 from forcepool.collector.cli_support import (
     EXIT_DEVICE_FAULT,
@@ -192,7 +193,7 @@ def teleop_command(
     )
 
 
-teleop_command.__doc__ = TELEOP_HELP
+teleop_command.__doc__ = reflow(TELEOP_HELP)
 
 
 @exits_cleanly
