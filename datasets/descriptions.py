@@ -19,6 +19,7 @@ killed midway. Batch ids sort by creation time (the same form as session ids), s
 from __future__ import annotations
 
 import csv
+import difflib
 import json
 import os
 import secrets
@@ -78,8 +79,6 @@ def _check_known(pool: Pool, object_ids: Sequence[str], where: dict[str, str] | 
     known = set(pool.object_ids())
     for object_id in object_ids:
         if object_id not in known:
-            import difflib
-
             close = difflib.get_close_matches(object_id, sorted(known), n=3, cutoff=0.5)
             hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
             prefix = f"{where[object_id]}: " if where and object_id in where else ""
