@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
-import sys
 from pathlib import Path
 from typing import Any, Optional
 
@@ -16,6 +14,16 @@ from rich.table import Table
 from forcepool.collector.analysis_cli import evaluate_command, log_app, report_command
 from forcepool.collector.calibrate_cli import calibrate_app
 from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
+from forcepool.collector.cli_options import (
+    CatalogOption,
+    JsonOption,
+    PoolOption,
+    RigOption,
+    lookup_object,
+    print_json,
+    protocol_params,
+    resolve_force_limit_n,
+)
 from forcepool.collector.cli_support import (
     EXIT_CODES_HELP,
     EXIT_DEVICE_FAULT,
@@ -28,12 +36,14 @@ from forcepool.collector.cli_support import (
 from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.collector.doctor import check_rig
 from forcepool.collector.emulate_cli import emulate_app
-from forcepool.collector.params import ProtocolParams
+from forcepool.collector.grasp_cli import grasp_command
+from forcepool.collector.pool_data_cli import describe_command, export_command, import_command
 from forcepool.collector.protocol import Outcome
-from forcepool.datasets.catalog import Catalog, CatalogObject, load_catalog
+from forcepool.collector.teleop_cli import offer_teleop, pending_command, teleop_command
+from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
-from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
-from forcepool.drivers.rig_file import RigSpec, open_rig_spec, resolve_rig_spec
+from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
+from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
 from forcepool.protocols.errors import ConfigurationError
 
 app = typer.Typer(
@@ -50,47 +60,6 @@ app.add_typer(pool_app, name="pool")
 
 _err = err_console
 _out = out_console
-
-CatalogOption = typer.Option(
-    None, "--catalog", help="A TOML catalog of your own objects, added to the built-in one (repeatable)."
-)
-PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
-JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
-RigOption = typer.Option(
-    DEFAULT_RIG, "--rig",
-    help="The rig: a name (sim, the built-in simulation; emulated, the real drivers against emulated devices) "
-    "or the path of a rig file (TOML).",
-)
-
-
-def _catalog(files: Optional[list[Path]]) -> Catalog:
-    return load_catalog(list(files or []))
-
-
-def _lookup(catalog: Catalog, object_id: str) -> CatalogObject:
-    try:
-        return catalog.get(object_id)
-    except ConfigurationError as error:
-        raise ConfigurationError(f"{error} (`collect objects list` shows them all)") from None
-
-
-def _force_limit_n(rig_spec: RigSpec, requested_n: Optional[float], protocol_n: float) -> float:
-    """The force limit to run with: --force-limit-n, else the rig file's, else the protocol's; never above the
-    rig file's, which is the hardware's own limit."""
-    rig_limit_n = rig_spec.force_limit_n
-    if requested_n is None:
-        return rig_limit_n if rig_limit_n is not None else protocol_n
-    if rig_limit_n is not None and requested_n > rig_limit_n:
-        raise ConfigurationError(
-            f"--force-limit-n {requested_n:g} N exceeds the force limit of rig file {rig_spec.source} "
-            f"({rig_limit_n:g} N)"
-        )
-    return requested_n
-
-
-def _print_json(data: Any) -> None:
-    sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")
-
 
 def _campaign_json(result: CampaignResult) -> dict[str, Any]:
     session = result.session_dir
@@ -144,11 +113,11 @@ def run(
     session (trial logs, pre-grasp images, forces) in the pool. An object whose trials do not all succeed is
     recorded as needing teleoperation, with the reason, and gets no F*.
     """
-    obj = _lookup(_catalog(catalog), object_id)
+    obj = lookup_object(catalog, object_id)
     rig_spec = resolve_rig_spec(rig)
-    params = ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()
-    overrides = {"trials": trials, "force_limit_n": _force_limit_n(rig_spec, force_limit_n, params.force_limit_n)}
-    params = params.with_overrides(**{name: value for name, value in overrides.items() if value is not None})
+    params = protocol_params(protocol, rig_spec, force_limit_n)
+    if trials is not None:
+        params = params.with_overrides(trials=trials)
     experience_pool = Pool(pool)
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
@@ -161,7 +130,7 @@ def run(
                     on_step=display.step, on_trial_start=display.trial_started, on_trial_end=display.trial_ended,
                 )
     if json_output:
-        _print_json(_campaign_json(result))
+        print_json(_campaign_json(result))
     else:
         _out.print(summary_table(result))
         _out.print(f"session: {result.session_dir}")
@@ -171,6 +140,10 @@ def run(
         _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}", markup=False)
     if result.trials and result.trials[-1].status == Outcome.DEVICE_FAULT.value:
         return EXIT_DEVICE_FAULT
+    if not json_output:  # in a terminal, offer to measure it by hand there and then
+        return offer_teleop(
+            _err, obj.id, rig, pool, seed=seed, force_limit_n=params.force_limit_n, catalog=catalog, protocol=protocol
+        )
     return EXIT_NEEDS_TELEOP
 
 
@@ -178,9 +151,9 @@ def run(
 @exits_cleanly
 def objects_list(catalog: Optional[list[Path]] = CatalogOption, json_output: bool = JsonOption) -> int:
     """List the objects in the catalog (built-in plus --catalog files)."""
-    objects = list(_catalog(catalog))
+    objects = list(load_catalog(list(catalog or [])))
     if json_output:
-        _print_json([obj.to_dict() for obj in objects])
+        print_json([obj.to_dict() for obj in objects])
         return EXIT_OK
     table = Table(title=f"{len(objects)} objects")
     for column in ("id", "name", "category", "mass (g)", "shape", "size (mm)", "friction"):
@@ -214,7 +187,7 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
             markup=False,
         )
     if json_output:
-        _print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
+        print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
         return EXIT_OK
     count = len(table_df)
     table = Table(title=f"{count} object{'' if count == 1 else 's'} measured in {pool}/")
@@ -241,7 +214,7 @@ def pool_show(
     if not sessions:
         raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
     if json_output:
-        _print_json({"object": object_id, "sessions": [{**s.record, "dir": str(s.dir)} for s in sessions]})
+        print_json({"object": object_id, "sessions": [{**s.record, "dir": str(s.dir)} for s in sessions]})
         return EXIT_OK
     for s in sessions:
         f_star = f"{s.f_star_n:.2f} N" if s.f_star_n is not None else "none"
@@ -272,11 +245,11 @@ def doctor(
     Exits 0 when every device is healthy, 4 when any is not.
     """
     rig_spec = resolve_rig_spec(rig)
-    limit_n = _force_limit_n(rig_spec, force_limit_n, DEFAULT_FORCE_LIMIT_N)
+    limit_n = resolve_force_limit_n(rig_spec, force_limit_n, DEFAULT_FORCE_LIMIT_N)
     checks = check_rig(rig_spec, seed=seed, force_limit_n=limit_n)
     healthy = all(check.healthy for check in checks)
     if json_output:
-        _print_json({"rig": rig_spec.name, "healthy": healthy, "devices": [dataclasses.asdict(c) for c in checks]})
+        print_json({"rig": rig_spec.name, "healthy": healthy, "devices": [dataclasses.asdict(c) for c in checks]})
     else:
         table = Table(title=f"rig {rig_spec.name}: {'every device healthy' if healthy else 'NOT healthy'}")
         for column in ("device", "backend", "status", "model", "details", "stream (Hz)"):
@@ -296,6 +269,12 @@ def doctor(
 
 
 # The commands defined in their own modules, in the order `collect --help` lists them after the ones above.
+app.command("teleop")(teleop_command)
+app.command("grasp")(grasp_command)
+app.command("export")(export_command)
+pool_app.command("describe")(describe_command)
+pool_app.command("import")(import_command)
+pool_app.command("pending")(pending_command)
 app.command("report")(report_command)
 app.add_typer(log_app, name="log")
 app.command("evaluate")(evaluate_command)

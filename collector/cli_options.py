@@ -1,8 +1,5 @@
-"""Options and helpers shared by the teleop, pending and grasp commands (the same options `collect run` has).
-
-Defined here rather than imported from forcepool.collector.cli, which registers these commands and so imports
-their modules.
-"""
+"""Options and helpers shared by the `collect` commands: the common options, the object lookup, and the rule
+that picks the force limit (--force-limit-n, else the rig file's, else the protocol's; never above the rig file's)."""
 
 from __future__ import annotations
 
@@ -51,7 +48,7 @@ def lookup_object(files: Optional[list[Path]], object_id: str) -> CatalogObject:
 
 def resolve_force_limit_n(rig_spec: RigSpec, requested_n: Optional[float], protocol_n: float) -> float:
     """The force limit to run with: --force-limit-n, else the rig file's, else the protocol's; never above the
-    rig file's, which is the hardware's own limit (the same rule as `collect run`)."""
+    rig file's, which is the hardware's own limit."""
     rig_limit_n = rig_spec.force_limit_n
     if requested_n is None:
         return rig_limit_n if rig_limit_n is not None else protocol_n

@@ -1,7 +1,6 @@
 """`collect grasp`: the real-world check of a commanded force against the pool's F* (see grasp_check).
 
-A plain function registered by forcepool.collector.cli; ``python -m forcepool.collector.grasp_cli`` runs it on its
-own too.
+A plain function, registered by forcepool.collector.cli.
 """
 
 from __future__ import annotations
@@ -137,11 +136,3 @@ def grasp_command(
 
 grasp_command.__doc__ = reflow(grasp_command.__doc__ or "")
 
-
-if __name__ == "__main__":
-    import logging
-
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-    app.command("grasp")(grasp_command)
-    app()

@@ -1,7 +1,6 @@
 """`collect teleop`, `collect pool pending`, and the offer of teleoperation at the end of `collect run`.
 
-The commands are plain functions (registered by forcepool.collector.cli); ``python -m forcepool.collector.teleop_cli``
-runs them on their own too (``teleop ...``, ``pool pending ...``).
+The commands are plain functions, registered by forcepool.collector.cli.
 """
 
 from __future__ import annotations
@@ -253,19 +252,4 @@ def offer_teleop(
     )
 
 
-def _standalone_app() -> typer.Typer:
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True)
-    app.command("teleop")(teleop_command)
-    pool_app = typer.Typer(no_args_is_help=True)
-    pool_app.command("pending")(pending_command)
-    app.add_typer(pool_app, name="pool")
-    return app
-
-
 __all__ = ["KEYS", "offer_teleop", "pending_command", "run_teleop_session", "teleop_command", "teleop_exit_code"]
-
-if __name__ == "__main__":
-    import logging
-
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    _standalone_app()()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -26,17 +25,11 @@ from forcepool.datasets.trial_log import read_trial_log
 GELATIN_F_STAR_N = 1.75  # what teleoperation finds on the sim (m g / mu = 1.59 N)
 
 
-def _grasp_argv() -> list[str]:
-    """`collect grasp` once cli.py registers it; until then the module's own command line (no subcommand)."""
-    from forcepool.collector import cli
-
-    if "grasp" in {command.name for command in cli.app.registered_commands}:
-        return [sys.executable, "-m", "forcepool.collector.cli", "grasp"]
-    return [sys.executable, "-m", "forcepool.collector.grasp_cli"]
+GRASP = ["collect", "grasp"]
 
 
 def grasp(pool: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*_grasp_argv(), "--pool", str(pool), "--json", *args], capture_output=True, text=True,
+    return subprocess.run([*GRASP, "--pool", str(pool), "--json", *args], capture_output=True, text=True,
                           timeout=300)
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -16,17 +15,7 @@ from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.drivers.registry import open_rig
 
-
-def _pending_argv() -> list[str]:
-    """`collect pool pending` once cli.py registers it; until then the module's own command line."""
-    from forcepool.collector import cli
-
-    registered = any(
-        group.name == "pool" and any(c.name == "pending" for c in group.typer_instance.registered_commands)
-        for group in cli.app.registered_groups
-    )
-    module = "forcepool.collector.cli" if registered else "forcepool.collector.teleop_cli"
-    return [sys.executable, "-m", module, "pool", "pending"]
+PENDING = ["collect", "pool", "pending"]
 
 
 def _session(pool: Pool, object_id: str, status: str, *, reason: str | None = None, f_star_n: float | None = None,
@@ -63,14 +52,14 @@ def test_pending_lists_failures_not_measured_since(tmp_path: Path) -> None:
     assert pending["bleach_cleanser"].attempts_since == 1  # the aborted teleop session is no success
     assert pending["wood_block"].previous_f_star_n == 6.25  # measured once, failed when re-measured
 
-    proc = subprocess.run([*_pending_argv(), "--pool", str(pool.root), "--json"], capture_output=True, text=True,
+    proc = subprocess.run([*PENDING, "--pool", str(pool.root), "--json"], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     rows = json.loads(proc.stdout)
     assert [r["object_id"] for r in rows] == ["bleach_cleanser", "power_drill", "wood_block"]
     assert rows[1]["reason"] == "trial 1: force_limit: still slipping"
     wide = {**os.environ, "COLUMNS": "200"}
-    table = subprocess.run([*_pending_argv(), "--pool", str(pool.root)], capture_output=True, text=True, timeout=120,
+    table = subprocess.run([*PENDING, "--pool", str(pool.root)], capture_output=True, text=True, timeout=120,
                            env=wide)
     assert table.returncode == 0 and "power_drill" in table.stdout and "collect teleop --object" in table.stdout
 
@@ -88,9 +77,9 @@ def test_a_campaign_that_fails_on_the_sim_is_pending_with_its_reason(tmp_path: P
 
 def test_an_empty_pool_has_nothing_pending_and_a_missing_one_is_an_error(tmp_path: Path) -> None:
     (tmp_path / "pool").mkdir()
-    proc = subprocess.run([*_pending_argv(), "--pool", str(tmp_path / "pool"), "--json"], capture_output=True,
+    proc = subprocess.run([*PENDING, "--pool", str(tmp_path / "pool"), "--json"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0 and json.loads(proc.stdout) == []
-    missing = subprocess.run([*_pending_argv(), "--pool", str(tmp_path / "nowhere")], capture_output=True,
+    missing = subprocess.run([*PENDING, "--pool", str(tmp_path / "nowhere")], capture_output=True,
                              text=True, timeout=120)
     assert missing.returncode == 5 and "no pool here" in missing.stderr

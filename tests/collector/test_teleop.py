@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -28,19 +27,9 @@ from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import ConfigurationError
 
 
-def _collect_argv() -> list[str]:
-    """`collect` once cli.py registers teleop; until then the module's own command line (the same functions)."""
-    from forcepool.collector import cli
-
-    names = {command.name for command in cli.app.registered_commands}
-    if "teleop" in names:
-        return [sys.executable, "-m", "forcepool.collector.cli"]
-    return [sys.executable, "-m", "forcepool.collector.teleop_cli"]
-
-
 def teleop(tmp_path: Path, script: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [*_collect_argv(), "teleop", "--pool", str(tmp_path / "pool"), *args],
+        ["collect", "teleop", "--pool", str(tmp_path / "pool"), *args],
         input=script, capture_output=True, text=True, timeout=300, cwd=tmp_path,
     )
 
@@ -236,7 +225,7 @@ def test_quit_before_a_lift_leaves_nothing_and_quit_mid_lift_lowers_and_keeps_it
 
     # Ctrl-C during a lift: the arm lowers, the gripper opens, the lift is kept as aborted, exit 130.
     process = subprocess.Popen(
-        [*_collect_argv(), "teleop", "--pool", str(pool_dir), "--object", "gelatin_box"],
+        ["collect", "teleop", "--pool", str(pool_dir), "--object", "gelatin_box"],
         stdin=subprocess.PIPE, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path,
     )
     assert process.stdin is not None and process.stderr is not None
