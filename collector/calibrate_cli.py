@@ -13,7 +13,6 @@ Every expected failure is one line on standard error and the error type's exit c
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import Optional
@@ -21,6 +20,7 @@ from typing import Optional
 import typer
 
 from forcepool.collector.cli_support import err_console, exits_cleanly, out_console
+from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.drivers.finger_calibration import (
     FINGERS,
     CalibrationSample,
@@ -70,31 +70,20 @@ def parse_loads(text: str) -> list[float]:
 
 def read_csv_samples(path: Path) -> list[CalibrationSample]:
     """Calibration readings from a CSV file with the columns finger,load_n,ch1,ch2,ch3."""
-    try:
-        with Path(path).open(newline="", encoding="utf-8") as stream:
-            reader = csv.DictReader(stream)
-            missing = [column for column in CSV_COLUMNS if column not in (reader.fieldnames or [])]
-            if missing:
-                raise ConfigurationError(
-                    f"{path}: missing column(s) {', '.join(missing)}; expected {','.join(CSV_COLUMNS)}"
-                )
-            samples = []
-            for line, row in enumerate(reader, start=2):
-                finger = (row["finger"] or "").strip().lower()
-                if finger not in FINGERS:
-                    raise ConfigurationError(f"{path}, line {line}: finger must be left or right, got {finger!r}")
-                try:
-                    load_n = float(row["load_n"])
-                    channels = (float(row["ch1"]), float(row["ch2"]), float(row["ch3"]))
-                except (TypeError, ValueError):
-                    raise ConfigurationError(f"{path}, line {line}: load_n and ch1..ch3 must be numbers") from None
-                if not all(math.isfinite(v) for v in (load_n, *channels)):
-                    raise ConfigurationError(f"{path}, line {line}: load_n and ch1..ch3 must be finite numbers")
-                samples.append(CalibrationSample(finger=finger, channels=channels, load_n=load_n))
-    except OSError as error:
-        raise ConfigurationError(f"{path}: cannot read the readings: {error}") from None
-    except (csv.Error, UnicodeDecodeError) as error:
-        raise ConfigurationError(f"{path}: not a readable CSV file: {error}") from None
+    _header, rows = read_csv_table(Path(path), CSV_COLUMNS, "readings file")
+    samples = []
+    for line, _cells, row in rows:
+        finger = row.get("finger", "").strip().lower()  # a column a short row lacks reads as empty
+        if finger not in FINGERS:
+            raise ConfigurationError(f"{path}, line {line}: finger must be left or right, got {finger!r}")
+        try:
+            load_n = float(row.get("load_n", ""))
+            channels = (float(row.get("ch1", "")), float(row.get("ch2", "")), float(row.get("ch3", "")))
+        except ValueError:
+            raise ConfigurationError(f"{path}, line {line}: load_n and ch1..ch3 must be numbers") from None
+        if not all(math.isfinite(v) for v in (load_n, *channels)):
+            raise ConfigurationError(f"{path}, line {line}: load_n and ch1..ch3 must be finite numbers")
+        samples.append(CalibrationSample(finger=finger, channels=channels, load_n=load_n))
     if not samples:
         raise ConfigurationError(f"{path}: no readings")
     return samples

@@ -18,7 +18,6 @@ killed midway. Batch ids sort by creation time (the same form as session ids), s
 
 from __future__ import annotations
 
-import csv
 import difflib
 import json
 import os
@@ -28,6 +27,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
+from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.datasets.pool import FORMAT_VERSION, Pool, new_session_id
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -209,43 +209,20 @@ def read_descriptions_csv(path: Path) -> list[tuple[str, str]]:
 
 
 def _read_csv_rows(path: Path) -> list[tuple[int, str, str]]:
-    try:
-        with open(path, encoding="utf-8-sig", newline="") as handle:
-            reader = csv.reader(handle)
-            rows: list[tuple[int, str, str]] = []
-            header: list[str] | None = None
-            seen: dict[str, int] = {}
-            line = 1
-            for cells in reader:
-                start, line = line, reader.line_num + 1
-                if not any(cell.strip() for cell in cells):
-                    continue
-                if header is None:
-                    header = [cell.strip() for cell in cells]
-                    missing = [c for c in CSV_COLUMNS if c not in header]
-                    if missing:
-                        raise ConfigurationError(f"{path}:{start}: the header lacks the column(s) "
-                                                 f"{', '.join(missing)} (expected: {','.join(CSV_COLUMNS)})")
-                    continue
-                where = f"{path}:{start}"
-                if len(cells) < len(header):
-                    raise ConfigurationError(f"{where}: {len(cells)} field(s), the header has {len(header)}")
-                values = dict(zip(header, cells, strict=False))
-                object_id = values["id"].strip()
-                if not object_id:
-                    raise ConfigurationError(f"{where}: empty id")
-                if object_id in seen:
-                    raise ConfigurationError(f"{where}: {object_id!r} is already described on line {seen[object_id]}")
-                seen[object_id] = start
-                rows.append((start, object_id, _clean_text(values["description"], where)))
-    except OSError as exc:
-        raise ConfigurationError(f"{path}: cannot read: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigurationError(f"{path}: not UTF-8 text: {exc}") from None
-    except csv.Error as exc:
-        raise ConfigurationError(f"{path}: not a valid CSV file: {exc}") from None
-    if header is None:
-        raise ConfigurationError(f"{path}: empty file (expected a header {','.join(CSV_COLUMNS)} and rows)")
+    header, table = read_csv_table(path, CSV_COLUMNS, "description file")
+    rows: list[tuple[int, str, str]] = []
+    seen: dict[str, int] = {}
+    for start, cells, values in table:
+        where = f"{path}:{start}"
+        if len(cells) < len(header):
+            raise ConfigurationError(f"{where}: {len(cells)} field(s), the header has {len(header)}")
+        object_id = values["id"].strip()
+        if not object_id:
+            raise ConfigurationError(f"{where}: empty id")
+        if object_id in seen:
+            raise ConfigurationError(f"{where}: {object_id!r} is already described on line {seen[object_id]}")
+        seen[object_id] = start
+        rows.append((start, object_id, _clean_text(values["description"], where)))
     if not rows:
         raise ConfigurationError(f"{path}: no rows after the header")
     return rows

@@ -34,7 +34,6 @@ This module is data only: it imports nothing of drivers, sim or collector.
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 from collections.abc import Callable, Sequence
@@ -44,6 +43,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.datasets.export import kfold_splits
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -178,31 +178,14 @@ def read_predictions(path: Path) -> pd.DataFrame:
     import pandas as pd
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise ConfigurationError(f"{path}: no such predictions file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"{path}: cannot read the predictions file: {exc}") from None
-    reader = csv.reader(text.splitlines())
-    header = next(reader, None)
-    if header is None or not any(cell.strip() for cell in header):
-        raise ConfigurationError(f"{path}: empty predictions file (expected a header line "
-                                 f"'{','.join(PREDICTION_COLUMNS)}')")
-    names = [cell.strip() for cell in header]
-    missing = [c for c in PREDICTION_COLUMNS if c not in names]
-    if missing:
-        raise ConfigurationError(f"{path}:1: the header lacks column(s) {', '.join(missing)} "
-                                 f"(got {', '.join(names)})")
-    id_at, force_at = names.index("id"), names.index("predicted_force_n")
+    header, table = read_csv_table(path, PREDICTION_COLUMNS, "predictions file")
+    id_at, force_at = header.index("id"), header.index("predicted_force_n")
     rows: list[tuple[str, float, int]] = []
     first_line: dict[str, int] = {}
-    for line_number, cells in enumerate(reader, start=2):
-        if not any(cell.strip() for cell in cells):
-            continue  # blank line
+    for line_number, cells, _values in table:
         where = f"{path}:{line_number}"
         if len(cells) <= max(id_at, force_at):
-            raise ConfigurationError(f"{where}: {len(cells)} field(s), expected at least {len(names)}")
+            raise ConfigurationError(f"{where}: {len(cells)} field(s), expected at least {len(header)}")
         object_id = cells[id_at].strip()
         if not object_id:
             raise ConfigurationError(f"{where}: empty id")

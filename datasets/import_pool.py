@@ -16,7 +16,6 @@ be run again.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import math
 import re
@@ -27,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from forcepool.datasets.catalog import Catalog, load_catalog
+from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBuilder
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -198,7 +198,8 @@ def parse_expforce_csv(
 
     Image paths are relative to images_dir (default: the CSV file's directory); an empty Image means no image.
     catalog (default: the built-in one) gives ids and categories. A file that cannot be read, is empty or whose
-    header lacks a column is a ConfigurationError naming the file and line 1.
+    header lacks a column is a ConfigurationError naming the file and the line (see
+    :func:`forcepool.datasets.csv_rows.read_csv_table`).
     """
     path = Path(path)
     images_dir = Path(images_dir) if images_dir is not None else path.parent
@@ -209,51 +210,26 @@ def parse_expforce_csv(
     good: list[ImportRow] = []
     bad: list[BadRow] = []
     seen: dict[str, int] = {}
-    try:
-        with open(path, encoding="utf-8-sig", newline="") as handle:
-            reader = csv.reader(handle)
-            header: list[str] | None = None
-            line = 1
-            for cells in reader:
-                start, line = line, reader.line_num + 1
-                if not any(cell.strip() for cell in cells):
-                    continue
-                if header is None:
-                    header = [cell.strip() for cell in cells]
-                    missing = [c for c in EXPFORCE_COLUMNS if c not in header]
-                    if missing:
-                        raise ConfigurationError(
-                            f"{path}:{start}: the header lacks the column(s) {', '.join(missing)} "
-                            f"(expected {','.join(EXPFORCE_COLUMNS)})")
-                    continue
-                if len(cells) < len(header):
-                    absent = [c for c in header[len(cells):] if c in EXPFORCE_COLUMNS]
-                    bad.append(BadRow(start, f"missing column(s) {', '.join(absent) or '(extra)'}: "
-                                             f"{len(cells)} field(s), the header has {len(header)}"))
-                    continue
-                if len(cells) > len(header):
-                    bad.append(BadRow(start, f"{len(cells)} fields, the header has {len(header)}"))
-                    continue
-                values = dict(zip(header, cells, strict=True))
-                try:
-                    object_id, name, category, mass_g, force_n, image, match = _check_row(
-                        values, images_dir, catalog, by_name)
-                except ValueError as exc:
-                    bad.append(BadRow(start, str(exc)))
-                    continue
-                if object_id in seen:
-                    bad.append(BadRow(start, f"object {object_id!r} is already on line {seen[object_id]}"))
-                    continue
-                seen[object_id] = start
-                good.append(ImportRow(start, object_id, name, category, mass_g, force_n, image, match))
-    except OSError as exc:
-        raise ConfigurationError(f"{path}: cannot read: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigurationError(f"{path}: not UTF-8 text: {exc}") from None
-    except csv.Error as exc:
-        raise ConfigurationError(f"{path}: not a valid CSV file: {exc}") from None
-    if header is None:
-        raise ConfigurationError(f"{path}:1: empty file (expected the header {','.join(EXPFORCE_COLUMNS)})")
+    header, rows = read_csv_table(path, EXPFORCE_COLUMNS, "Exp-Force CSV file")
+    for start, cells, values in rows:
+        if len(cells) < len(header):
+            absent = [c for c in header[len(cells):] if c in EXPFORCE_COLUMNS]
+            bad.append(BadRow(start, f"missing column(s) {', '.join(absent) or '(extra)'}: "
+                                     f"{len(cells)} field(s), the header has {len(header)}"))
+            continue
+        if len(cells) > len(header):
+            bad.append(BadRow(start, f"{len(cells)} fields, the header has {len(header)}"))
+            continue
+        try:
+            object_id, name, category, mass_g, force_n, image, match = _check_row(values, images_dir, catalog, by_name)
+        except ValueError as exc:
+            bad.append(BadRow(start, str(exc)))
+            continue
+        if object_id in seen:
+            bad.append(BadRow(start, f"object {object_id!r} is already on line {seen[object_id]}"))
+            continue
+        seen[object_id] = start
+        good.append(ImportRow(start, object_id, name, category, mass_g, force_n, image, match))
     return good, bad
 
 

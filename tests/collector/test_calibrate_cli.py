@@ -63,7 +63,7 @@ def test_from_csv(tmp_path):
 @pytest.mark.parametrize(
     ("content", "match"),
     [
-        ("finger,load_n,ch1,ch2\nleft,0,0,0\n", "missing column"),
+        ("finger,load_n,ch1,ch2\nleft,0,0,0\n", r"readings\.csv:1: the header lacks the column\(s\) ch3"),
         ("finger,load_n,ch1,ch2,ch3\nthumb,0,0,0,0\n", "line 2: finger"),
         ("finger,load_n,ch1,ch2,ch3\nleft,heavy,0,0,0\n", "line 2: load_n"),
         ("finger,load_n,ch1,ch2,ch3\nleft,0,0,0,0\nleft,1,1,1,1\n", "right finger"),

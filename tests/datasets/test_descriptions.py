@@ -103,7 +103,7 @@ def test_a_bulk_csv_is_one_batch(pool_root: Path, tmp_path: Path) -> None:
     ("id,description\negg,fine\nmustard\n", r"d\.csv:3: 1 field"),
     ('id,description\negg,"two\nlines"\nmustard,\n', r"d\.csv:4: .*empty"),  # a quoted field spans lines 2-3
     ("id,description\negg,fine\nbanana,not measured\n", r"d\.csv:3: no sessions of 'banana'"),
-    ("", r"d\.csv: empty file"),
+    ("", r"d\.csv:1: empty description file"),
 ])
 def test_a_bad_csv_row_names_its_line_and_nothing_is_written(pool_root: Path, tmp_path: Path, text: str,
                                                             where: str) -> None:

@@ -80,7 +80,7 @@ def test_read_predictions_accepts_extra_columns_blank_lines_and_a_bom(tmp_path: 
 
 @pytest.mark.parametrize(("text", "message"), [
     ("", "empty predictions file"),
-    ("id,force\negg,1\n", r":1: the header lacks column\(s\) predicted_force_n"),
+    ("id,force\negg,1\n", r":1: the header lacks the column\(s\) predicted_force_n"),
     ("id,predicted_force_n\n", "no predictions after the header"),
     ("id,predicted_force_n\negg,1.0\nmug,strong\n", r":3: predicted_force_n 'strong' of 'mug' is not a number"),
     ("id,predicted_force_n\negg,1.0\nmug,\n", r":3: predicted_force_n '' of 'mug' is not a number"),
