@@ -11,7 +11,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -218,14 +217,26 @@ def test_missing_rig_file_is_a_clear_error(tmp_path: Path) -> None:
         resolve_rig_spec(str(tmp_path / "nope.toml"))
 
 
-def test_wall_clock_ticks_at_its_period_and_counts_overruns() -> None:
-    clock = WallClock(0.001)
+def test_wall_clock_ticks_at_its_period_and_counts_overruns(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a fake monotonic clock, so that a busy machine cannot make a step late."""
+    import forcepool.drivers.hardware_rig as hardware_rig
+
+    now = [100.0]
+    monkeypatch.setattr(hardware_rig.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(hardware_rig.time, "sleep", lambda s: now.__setitem__(0, now[0] + s))
+    clock = WallClock(0.002)
     for _ in range(5):
         clock.tick()
-    assert clock.now_s() >= 0.004  # a lower bound only: never a speed assertion
-    time.sleep(0.01)
+    assert clock.now_s() == pytest.approx(0.010)
+    assert clock.overruns == 0
+    now[0] += 0.0015  # work within the period: the next tick sleeps the rest of it
+    clock.tick()
+    assert clock.now_s() == pytest.approx(0.012)
+    now[0] += 0.050  # a step 25 periods late: counted once, and the schedule restarts from now
     clock.tick()
     assert clock.overruns == 1
+    clock.tick()
+    assert clock.now_s() == pytest.approx(0.064)
     with pytest.raises(ConfigurationError):
         WallClock(0.0)
 
