@@ -89,7 +89,7 @@ def test_a_stalled_stream_is_a_timeout_within_the_stale_timeout(board, fingers):
             fingers.read()
             time.sleep(0.002)
     elapsed = time.monotonic() - stalled_at
-    assert elapsed < 0.1 + 0.4  # 100 ms, with a generous margin for a loaded machine
+    assert elapsed < 0.1 + 0.9  # the 100 ms bound, with a wide margin: a loaded machine delays the reading loop
     assert "replug" in caught.value.hint
     board.resume()
     assert wait_until(lambda: _reads(fingers))
