@@ -48,6 +48,9 @@ __all__ = [
     "SessionBuilder",
     "SessionRecord",
     "TrialRecord",
+    "commit_directory",
+    "fsync_path",
+    "fsync_tree",
     "load_pool_table",
     "new_session_id",
     "validate_record",
@@ -165,12 +168,50 @@ def validate_record(record: Mapping[str, Any], where: str = "session record") ->
         seen.add(trial["index"])
 
 
-def _fsync_path(path: Path, directory: bool = False) -> None:
+def fsync_path(path: Path, directory: bool = False) -> None:
+    """fsync one file, or (directory=True) one directory, so that its entries survive a power loss."""
     fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def fsync_tree(root: Path) -> None:
+    """fsync every file under root, then every directory of it (root included). Raises OSError."""
+    for dirpath, _dirnames, filenames in os.walk(root):
+        for name in filenames:
+            fsync_path(Path(dirpath) / name)
+    for dirpath, _dirnames, _filenames in os.walk(root):
+        fsync_path(Path(dirpath), directory=True)
+
+
+def commit_directory(staging_dir: Path, final_dir: Path, what: str = "directory") -> Path:
+    """Move a fully written staged tree into place atomically; return final_dir.
+
+    fsyncs every file and directory of staging_dir, creates final_dir's parent, refuses a final_dir that exists
+    (PoolError naming it as a ``what``: nothing is ever overwritten; staging_dir is then left as it is), renames
+    staging_dir to final_dir with one ``os.rename``, and fsyncs both parents so the rename itself is durable. A
+    process killed at any instant leaves the whole tree in staging or the whole tree in place. Other failures are
+    OSError (the caller words them).
+    """
+    staging_dir, final_dir = Path(staging_dir), Path(final_dir)
+    fsync_tree(staging_dir)
+    final_dir.parent.mkdir(parents=True, exist_ok=True)
+    if os.path.lexists(final_dir):
+        raise PoolError(f"{final_dir}: {what} already exists; it is never overwritten")
+    os.rename(staging_dir, final_dir)
+    fsync_path(final_dir.parent, directory=True)
+    fsync_path(staging_dir.parent, directory=True)
+    return final_dir
+
+
+def _list_dir(directory: Path) -> list[Path]:
+    """The entries of a pool directory; one that cannot be listed (no permission) is a PoolError naming it."""
+    try:
+        return list(directory.iterdir())
+    except OSError as exc:
+        raise PoolError(f"{directory}: cannot list the pool: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -368,24 +409,11 @@ class SessionBuilder:
         if self.final_dir.exists():
             raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
         try:
-            for dirpath, _dirnames, filenames in os.walk(self.staging_dir):
-                for name in filenames:
-                    _fsync_path(Path(dirpath) / name)
             tmp = self.staging_dir / (SESSION_FILE + ".tmp")
             with open(tmp, "w", encoding="utf-8") as handle:
                 handle.write(text + "\n")
-                handle.flush()
-                os.fsync(handle.fileno())
             os.replace(tmp, self.staging_dir / SESSION_FILE)
-            for dirpath, _dirnames, _filenames in os.walk(self.staging_dir):
-                _fsync_path(Path(dirpath), directory=True)
-            parent = self.final_dir.parent
-            parent.mkdir(parents=True, exist_ok=True)
-            if self.final_dir.exists():
-                raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
-            os.rename(self.staging_dir, self.final_dir)
-            _fsync_path(parent, directory=True)
-            _fsync_path(self.staging_dir.parent, directory=True)
+            commit_directory(self.staging_dir, self.final_dir, "session")  # fsyncs session.json with the rest
         except OSError as exc:
             raise PoolError(f"{where}: cannot commit the session: {exc}") from None
         self._committed = self.final_dir
@@ -425,14 +453,14 @@ class Pool:
         objects = self.root / OBJECTS_DIR
         if not objects.is_dir():
             return []
-        return sorted(p.name for p in objects.iterdir()
+        return sorted(p.name for p in _list_dir(objects)
                       if _OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name))
 
     def _session_dirs(self, object_id: str) -> list[Path]:
         sessions = self.root / OBJECTS_DIR / object_id / SESSIONS_DIR
         if not sessions.is_dir():
             return []
-        return sorted(p for p in sessions.iterdir() if p.is_dir() and not p.name.startswith("."))
+        return sorted(p for p in _list_dir(sessions) if p.is_dir() and not p.name.startswith("."))
 
     def _load(self, object_id: str, directory: Path) -> SessionRecord:
         path = directory / SESSION_FILE

@@ -248,3 +248,51 @@ def test_sigkill_just_before_the_rename(tmp_path: Path) -> None:
     [leftover] = pool.incomplete_sessions()
     assert (leftover / "session.json").is_file()  # complete, but never moved into place: not listed
     assert list(load_pool_table(root)["id"]) == ["egg"]
+
+
+def test_commit_directory_fsyncs_the_whole_tree_and_never_overwrites(tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    import forcepool.datasets.pool as pool_module
+
+    staging = tmp_path / "staging" / "tree"
+    (staging / "a" / "b").mkdir(parents=True)
+    for name in ("top.txt", "a/mid.txt", "a/b/deep.txt"):
+        (staging / name).write_text(name, encoding="utf-8")
+    synced: list[tuple[Path, bool]] = []
+    real_fsync_path = pool_module.fsync_path
+
+    def record(path: Path, directory: bool = False) -> None:
+        synced.append((Path(path), directory))
+        real_fsync_path(path, directory)
+
+    monkeypatch.setattr(pool_module, "fsync_path", record)
+    final = tmp_path / "final" / "parents" / "tree"
+    assert pool_module.commit_directory(staging, final) == final
+    assert not staging.exists() and (final / "a" / "b" / "deep.txt").read_text() == "a/b/deep.txt"
+    before_rename = {(p.relative_to(staging).as_posix(), d) for p, d in synced if staging in (p, *p.parents)}
+    assert before_rename == {("top.txt", False), ("a/mid.txt", False), ("a/b/deep.txt", False),
+                             (".", True), ("a", True), ("a/b", True)}
+    assert synced[-2:] == [(final.parent, True), (staging.parent, True)]  # the rename made durable
+
+    again = tmp_path / "staging" / "again"
+    again.mkdir()
+    (again / "x.txt").write_text("new", encoding="utf-8")
+    with pytest.raises(PoolError, match=r"tree: check already exists; it is never overwritten"):
+        pool_module.commit_directory(again, final, "check")
+    assert (again / "x.txt").read_text() == "new" and sorted(p.name for p in final.iterdir()) == ["a", "top.txt"]
+
+
+def test_an_unlistable_pool_directory_is_a_pool_error(helpers: SimpleNamespace, tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    pool = Pool(tmp_path)
+    helpers.measure(pool, "egg")
+    real_iterdir = Path.iterdir
+
+    def iterdir(self: Path):  # type: ignore[no-untyped-def]
+        if self == tmp_path / "objects":
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_iterdir(self)
+
+    monkeypatch.setattr(Path, "iterdir", iterdir)
+    with pytest.raises(PoolError, match="objects: cannot list the pool: .*Permission denied"):
+        load_pool_table(tmp_path)
