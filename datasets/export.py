@@ -16,8 +16,11 @@ Every export also writes ``manifest.json``: the format, the units, the protocol 
 measured under, the tool's version, what was left out and why, and the folds. With ``folds=K`` it writes K-fold
 cross-validation splits, ``folds/fold-<k>.json`` (k = 0..K-1), each with a ``query`` and a ``pool`` list of keys
 (the ids; the CSV's Object values for expforce-csv): every object is a query exactly once and never in the pool of
-its own fold. The split is :func:`kfold_splits` of the ids, so it is a function of the seed and the set of ids
-only, the same in every format and the same that ``collect evaluate --folds K --seed N`` scores.
+its own fold. The split is :func:`kfold_splits` of the ids of every object with an F*, so it is a function of the
+seed and that set of ids only, the same in every format and the same that ``collect evaluate --folds K --seed N``
+scores. An object with an F* that the format cannot write (an imagefolder object without an image) stays in the
+folds, keyed by its id: each fold file lists such keys in ``not_exported``, and the manifest in
+``folds.not_exported`` (and ``left_out.no_image``).
 
 Sessions measured under different protocol parameters are not mixed unless asked (``allow_mixed_protocols``):
 a pool measured at 5 mm/s and one at 2 mm/s are different experiments. The parameters that only bound a trial
@@ -43,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from forcepool.datasets.import_pool import EXPFORCE_COLUMNS
-from forcepool.datasets.pool import Pool, SessionRecord, load_pool_table
+from forcepool.datasets.pool import Pool, SessionRecord, fsync_path, fsync_tree, load_pool_table
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -185,7 +188,15 @@ def _is_our_export(directory: Path) -> bool:
 
 
 def _check_out(out: Path) -> bool:
-    """Whether out holds a previous export to replace; refuse anything else that is not empty."""
+    """Whether out holds a previous export to replace; refuse anything else that is not empty. An out that cannot
+    be looked at (no permission) is a PoolError."""
+    try:
+        return _check_out_contents(out)
+    except OSError as exc:
+        raise PoolError(f"cannot write the export to {out}: {exc}") from None
+
+
+def _check_out_contents(out: Path) -> bool:
     if not out.exists():
         return False
     if not out.is_dir():
@@ -231,22 +242,6 @@ def _csv_object_names(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
     for row in rows:
         counts[row["name"]] = counts.get(row["name"], 0) + 1
     return {row["id"]: row["name"] if counts[row["name"]] == 1 else f"{row['name']} ({row['id']})" for row in rows}
-
-
-def _fsync_tree(root: Path) -> None:
-    for dirpath, _dirnames, filenames in os.walk(root):
-        for name in filenames:
-            fd = os.open(Path(dirpath) / name, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-    for dirpath, _dirnames, _filenames in os.walk(root):
-        fd = os.open(dirpath, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 def export_pool(
@@ -303,19 +298,25 @@ def export_pool(
             "source": row.source, "session_id": row.session_id,
         })
 
+    # The folds split every object with an F*, whatever the format and whether the format could write it: the id
+    # universe of `collect evaluate --folds K --seed N` (load_pool_table's rows), so both give the same folds.
+    splits = kfold_splits([r["id"] for r in rows], folds, seed) if folds is not None else None
     tmp = out.parent / f".{out.name}.forcepool-tmp-{secrets.token_hex(4)}"
-    out.parent.mkdir(parents=True, exist_ok=True)
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
         tmp.mkdir()
         keys = _write_format(tmp, fmt, rows, summary)
-        if folds is not None:
+        if splits is not None:
             (tmp / FOLDS_DIR).mkdir()
-            # Split the ids, whatever the format, so that every format (and `collect evaluate`) has the same folds.
-            for k, split in enumerate(kfold_splits(list(keys), folds, seed)):
+            exported = set(summary.exported)
+            for k, split in enumerate(splits):
                 name = f"{FOLDS_DIR}/fold-{k}.json"
+                members = split["query"] + split["pool"]
                 document = {"fold": k, "folds": folds, "seed": seed,
                             "key": "Object" if fmt == "expforce-csv" else "id",
-                            "query": [keys[i] for i in split["query"]], "pool": [keys[i] for i in split["pool"]]}
+                            "query": [keys.get(i, i) for i in split["query"]],
+                            "pool": [keys.get(i, i) for i in split["pool"]],
+                            "not_exported": sorted(keys.get(i, i) for i in members if i not in exported)}
                 (tmp / name).write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
                 summary.folds.append(name)
         manifest = {
@@ -329,11 +330,12 @@ def export_pool(
             "left_out": {"needs_teleop": summary.needs_teleop, "aborted": summary.aborted,
                          "no_image": summary.left_out_no_image},
             "without_image": summary.without_image,
-            "folds": {"k": folds, "seed": seed, "files": summary.folds} if folds is not None else None,
+            "folds": {"k": folds, "seed": seed, "files": summary.folds,
+                      "not_exported": summary.left_out_no_image} if folds is not None else None,
             "sessions": {r["id"]: r["session_id"] for r in rows if r["id"] in summary.exported},
         }
         (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-        _fsync_tree(tmp)
+        fsync_tree(tmp)
         _move_into_place(tmp, out, replacing)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -407,6 +409,7 @@ def _move_into_place(tmp: Path, out: Path, replacing: bool) -> None:
         if out.exists():
             out.rmdir()  # empty (checked): rename cannot replace a directory in every case
         os.rename(tmp, out)
+        fsync_path(out.parent, directory=True)
         return
     old = out.parent / f".{out.name}.forcepool-old-{secrets.token_hex(4)}"
     os.rename(out, old)
@@ -415,4 +418,5 @@ def _move_into_place(tmp: Path, out: Path, replacing: bool) -> None:
     except OSError:
         os.rename(old, out)
         raise
+    fsync_path(out.parent, directory=True)
     shutil.rmtree(old, ignore_errors=True)

@@ -19,9 +19,10 @@ from hypothesis import strategies as st
 
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.descriptions import describe
+from forcepool.datasets.evaluation import cross_validate
 from forcepool.datasets.export import MANIFEST_NAME, export_pool, kfold_splits
-from forcepool.datasets.pool import IMPORTED_SOURCE, Pool
-from forcepool.protocols.errors import ConfigurationError
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, load_pool_table
+from forcepool.protocols.errors import ConfigurationError, PoolError
 
 MEASURED = ("egg", "foam_brick", "mustard", "paper_cup", "tennis_ball")
 
@@ -167,7 +168,8 @@ def test_folds_are_written_deterministically_and_checked(pool_root: Path, tmp_pa
     assert [json.loads((tmp_path / "b" / f).read_text()) for f in first.folds] == folds
     assert sorted(q for f in folds for q in f["query"]) == sorted(MEASURED)
     assert all(not set(f["query"]) & set(f["pool"]) for f in folds)
-    assert _manifest(tmp_path / "a")["folds"] == {"k": 3, "seed": 7, "files": first.folds}
+    assert _manifest(tmp_path / "a")["folds"] == {"k": 3, "seed": 7, "files": first.folds, "not_exported": []}
+    assert all(f["not_exported"] == [] for f in folds)
     csv_folds = export_pool(pool_root, tmp_path / "c", "expforce-csv", folds=3, seed=7)
     names = {object_id: load_catalog()[object_id].name for object_id in MEASURED}
     for fold, path in zip(folds, csv_folds.folds, strict=True):  # the same split, keyed by the CSV's Object
@@ -178,6 +180,47 @@ def test_folds_are_written_deterministically_and_checked(pool_root: Path, tmp_pa
     with pytest.raises(ConfigurationError, match="at least 6 objects"):
         export_pool(pool_root, tmp_path / "d", "jsonl", folds=6)
     assert not (tmp_path / "d").exists()
+
+
+def test_folds_are_evaluations_even_for_an_object_the_format_leaves_out(pool_root: Path, tmp_path: Path) -> None:
+    _imported(Pool(pool_root), "blue_mug", 2.5)  # an F* but no image: imagefolder cannot write it
+    predicted = cross_validate(load_pool_table(pool_root), "median", folds=3, seed=11)
+    evaluated = [sorted(predicted.loc[predicted["fold"] == k, "id"]) for k in range(3)]
+    assert "blue_mug" in predicted["id"].tolist()
+    for fmt in ("imagefolder", "jsonl"):
+        summary = export_pool(pool_root, tmp_path / fmt, fmt, folds=3, seed=11)
+        folds = [json.loads((tmp_path / fmt / f).read_text()) for f in summary.folds]
+        assert [f["query"] for f in folds] == evaluated, fmt
+        for fold in folds:
+            everyone = set(fold["query"]) | set(fold["pool"])
+            assert everyone == set(MEASURED) | {"blue_mug"}
+            assert fold["not_exported"] == (["blue_mug"] if fmt == "imagefolder" else [])
+    assert _manifest(tmp_path / "imagefolder")["folds"]["not_exported"] == ["blue_mug"]
+    assert _manifest(tmp_path / "imagefolder")["left_out"]["no_image"] == ["blue_mug"]
+    assert _manifest(tmp_path / "jsonl")["folds"]["not_exported"] == []
+
+
+def test_an_out_that_cannot_be_made_is_a_pool_error_not_a_traceback(pool_root: Path, tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    afile = tmp_path / "x" / "afile"
+    afile.parent.mkdir()
+    afile.write_text("not a directory", encoding="utf-8")
+    with pytest.raises(PoolError, match="cannot write the export to .*afile/sub"):
+        export_pool(pool_root, afile / "sub", "jsonl")
+    assert sorted(p.name for p in afile.parent.iterdir()) == ["afile"]  # no temporary directory left
+
+    unlistable = tmp_path / "unlistable"
+    unlistable.mkdir()
+    real_iterdir = Path.iterdir
+
+    def iterdir(self: Path):  # type: ignore[no-untyped-def]
+        if self == unlistable:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_iterdir(self)
+
+    monkeypatch.setattr(Path, "iterdir", iterdir)
+    with pytest.raises(PoolError, match="cannot write the export to .*Permission denied"):
+        export_pool(pool_root, unlistable, "jsonl")
 
 
 def test_mixed_protocols_are_refused_unless_asked(pool_root: Path, tmp_path: Path, helpers: SimpleNamespace) -> None:
