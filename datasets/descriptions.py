@@ -28,7 +28,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from forcepool.datasets.csv_rows import read_csv_table
-from forcepool.datasets.pool import FORMAT_VERSION, Pool, new_session_id
+from forcepool.datasets.pool import FORMAT_VERSION, Pool, fsync_path, new_session_id
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -88,14 +88,6 @@ def _check_known(pool: Pool, object_ids: Sequence[str], where: dict[str, str] | 
             )
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def add_descriptions(
     pool_root: Path, items: Sequence[tuple[str, str]], *, origin: str = "cli", now: datetime | None = None,
 ) -> list[DescriptionEntry]:
@@ -138,11 +130,11 @@ def add_descriptions(
             os.fsync(handle.fileno())
         try:
             os.link(tmp, final)  # fails if final exists: never overwrite
+        except FileExistsError:
+            raise PoolError(f"{final}: already exists; descriptions are never overwritten") from None
         finally:
             tmp.unlink()
-        _fsync_dir(directory)
-    except FileExistsError:
-        raise PoolError(f"{final}: already exists; descriptions are never overwritten") from None
+        fsync_path(directory, directory=True)
     except OSError as exc:
         raise PoolError(f"{directory}: cannot write descriptions: {exc}") from None
     return entries
@@ -178,9 +170,12 @@ def _read_batch(path: Path) -> list[DescriptionEntry]:
 
 def _all_entries(pool_root: Path) -> list[DescriptionEntry]:
     directory = Path(pool_root) / DESCRIPTIONS_DIR
-    if not directory.is_dir():
-        return []
-    files = sorted(p for p in directory.iterdir() if p.suffix == ".json" and not p.name.startswith("."))
+    try:
+        if not directory.is_dir():
+            return []
+        files = sorted(p for p in directory.iterdir() if p.suffix == ".json" and not p.name.startswith("."))
+    except OSError as exc:
+        raise PoolError(f"{directory}: cannot list descriptions: {exc}") from None
     return [entry for path in files for entry in _read_batch(path)]
 
 

@@ -132,3 +132,26 @@ def test_a_leftover_temporary_file_is_ignored_and_a_corrupt_batch_is_named(pool_
     bad.write_text(json.dumps({"format_version": 1, "entries": [{"object_id": "egg"}]}), encoding="utf-8")
     with pytest.raises(PoolError, match=r"entries\[0\]"):
         latest_descriptions(pool_root)
+
+
+def test_filesystem_failures_are_pool_errors_naming_the_directory(pool_root: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    directory = pool_root / DESCRIPTIONS_DIR
+    directory.write_text("a file where the folder goes", encoding="utf-8")
+    with pytest.raises(PoolError, match="cannot write descriptions: .*File exists") as caught:
+        describe(pool_root, "egg", "An egg.")
+    assert "never overwritten" not in str(caught.value)  # not mistaken for a batch that exists
+    directory.unlink()
+    describe(pool_root, "egg", "An egg.")
+    real_iterdir = Path.iterdir
+
+    def iterdir(self: Path):  # type: ignore[no-untyped-def]
+        if self == directory:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_iterdir(self)
+
+    monkeypatch.setattr(Path, "iterdir", iterdir)
+    with pytest.raises(PoolError, match="cannot list descriptions: .*Permission denied"):
+        latest_descriptions(pool_root)
+    with pytest.raises(PoolError, match="cannot list descriptions"):
+        load_pool_table(pool_root)
