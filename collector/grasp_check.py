@@ -30,7 +30,6 @@ import enum
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,7 +51,8 @@ from forcepool.collector.protocol import (
 )
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
-from forcepool.datasets.pool import Pool, new_session_id
+from forcepool.datasets.evaluation import OVERESTIMATE, OVERESTIMATE_FACTOR, OVERESTIMATE_MARGIN_N, judge_force
+from forcepool.datasets.pool import Pool, commit_directory, new_session_id
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -61,9 +61,6 @@ _log = logging.getLogger(__name__)
 CHECKS_DIR = "grasp_checks"
 CHECK_FILE = "check.json"
 CHECK_FORMAT_VERSION = 1
-#: The paper's Overestimate thresholds: F > OVERESTIMATE_FACTOR x F* or F > F* + OVERESTIMATE_MARGIN_N.
-OVERESTIMATE_FACTOR = 3.0
-OVERESTIMATE_MARGIN_N = 4.0
 #: How fast the gap closes per newton still missing to the commanded force (mm/s per N), between the protocol's
 #: close speed and its approach speed.
 CLOSE_GAIN_MM_PER_N_S = 8.0
@@ -492,7 +489,8 @@ def judge_grasp(
     limits = f"the lower of {OVERESTIMATE_FACTOR:g} x F* = {factor_n:g} N and F* + {OVERESTIMATE_MARGIN_N:g} N = " \
              f"{margin_n:g} N, F* = {f_star_n:g} N"
     if outcome is GraspOutcome.HELD:
-        if commanded_force_n > limit_n + 1e-9:
+        # The offline judgement's Overestimate rule; a grasp that held is never Insufficient, whatever its force.
+        if judge_force(commanded_force_n, f_star_n) == OVERESTIMATE:
             paper: Judgement | None = Judgement.OVERESTIMATE
             reason = f"held, but {commanded_force_n:g} N exceeds {limit_n:g} N ({limits})"
         else:
@@ -548,14 +546,6 @@ def reference_f_star(pool: Pool, object_id: str, f_star_n: float | None = None) 
     return session.f_star_n, session.session_id
 
 
-def _fsync(path: Path, directory: bool = False) -> None:
-    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 class _CheckBuilder:
     """A grasp check's directory built in staging and moved into place atomically (like a pool session)."""
 
@@ -576,17 +566,8 @@ class _CheckBuilder:
         except (TypeError, ValueError) as error:
             raise PoolError(f"grasp check {self.check_id}: the record cannot be stored as JSON: {error}") from None
         try:
-            path = self.staging_dir / CHECK_FILE
-            path.write_text(text + "\n", encoding="utf-8")
-            for file in self.staging_dir.iterdir():
-                _fsync(file)
-            _fsync(self.staging_dir, directory=True)
-            self.final_dir.parent.mkdir(parents=True, exist_ok=True)
-            if self.final_dir.exists():
-                raise PoolError(f"{self.final_dir}: grasp check already exists; checks are never overwritten")
-            os.rename(self.staging_dir, self.final_dir)
-            _fsync(self.final_dir.parent, directory=True)
-            _fsync(self.staging_dir.parent, directory=True)
+            (self.staging_dir / CHECK_FILE).write_text(text + "\n", encoding="utf-8")
+            commit_directory(self.staging_dir, self.final_dir, "grasp check")
         except OSError as error:
             raise PoolError(f"grasp check {self.check_id}: cannot commit it: {error}") from None
         return self.final_dir

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from forcepool.collector import grasp_check
 from forcepool.collector.grasp_check import (
     GraspMachine,
     GraspOutcome,
@@ -18,9 +19,11 @@ from forcepool.collector.grasp_check import (
     judge_grasp,
 )
 from forcepool.collector.params import ProtocolParams
+from forcepool.datasets import evaluation
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.trial_log import read_trial_log
+from forcepool.protocols.errors import PoolError
 
 GELATIN_F_STAR_N = 1.75  # what teleoperation finds on the sim (m g / mu = 1.59 N)
 
@@ -63,6 +66,37 @@ def test_the_papers_judgement() -> None:
     # A crush is judged only on a simulated rig (the catalog's crush force is the simulation's ground truth).
     assert judge_grasp(held, 4.0, 0.25, sustained_peak_force_n=4.05, crush_force_n=3.0).judgement is (
         Judgement.OVERESTIMATE)
+
+
+def test_a_held_grasp_is_judged_by_the_offline_rule_and_never_insufficient() -> None:
+    assert grasp_check.OVERESTIMATE_FACTOR is evaluation.OVERESTIMATE_FACTOR == 3.0
+    assert grasp_check.OVERESTIMATE_MARGIN_N is evaluation.OVERESTIMATE_MARGIN_N == 4.0
+    for f_star_n in (0.25, 1.0, 1.75, 2.0, 5.0, 8.0):
+        for commanded_n in (0.1, f_star_n, 2 * f_star_n, 3 * f_star_n, f_star_n + 4.0, 3 * f_star_n + 1e-6,
+                            f_star_n + 4.0 + 1e-6, 9.5):
+            offline = evaluation.judge_force(commanded_n, f_star_n)
+            held = judge_grasp(GraspOutcome.HELD, commanded_n, f_star_n).judgement
+            expected = Judgement.OVERESTIMATE if offline == evaluation.OVERESTIMATE else Judgement.APPROPRIATE
+            assert held is expected, (commanded_n, f_star_n)
+            assert judge_grasp(GraspOutcome.DROPPED, commanded_n, f_star_n).judgement is Judgement.INSUFFICIENT
+    below = judge_grasp(GraspOutcome.HELD, 1.0, 1.75)  # it held below F*: the grasp check trusts the rig
+    assert below.judgement is Judgement.APPROPRIATE and "not above 5.25 N" in below.reason
+
+
+def test_a_check_is_committed_whole_and_never_overwrites_one(tmp_path: Path) -> None:
+    builder = grasp_check._CheckBuilder(tmp_path, "egg")
+    builder.log_path.write_bytes(b"log")
+    builder.final_dir.mkdir(parents=True)
+    (builder.final_dir / "check.json").write_text("{}", encoding="utf-8")
+    with pytest.raises(PoolError, match="grasp check already exists; it is never overwritten"):
+        builder.commit({"check_id": builder.check_id})
+    assert (builder.final_dir / "check.json").read_text() == "{}" and builder.staging_dir.is_dir()
+    (builder.final_dir / "check.json").unlink()
+    builder.final_dir.rmdir()
+    assert builder.commit({"check_id": builder.check_id}) == builder.final_dir
+    assert sorted(p.name for p in builder.final_dir.iterdir()) == ["check.json", "grasp.mcap"]
+    assert not builder.staging_dir.exists()
+    assert [r["check_id"] for r in grasp_checks(Pool(tmp_path))] == [builder.check_id]
 
 
 def test_the_grasp_machine_never_tightens_and_a_weak_grasp_is_not_lifted(make_plant, run) -> None:
