@@ -9,13 +9,16 @@ lift at F* - 0.25 N that did not hold (it slipped or dropped), unless F* is the 
 Like :class:`forcepool.collector.protocol.TrialMachine`, :class:`TeleopMachine` does no I/O, never sleeps and never
 calls a device: :meth:`TeleopMachine.command` takes one operator command, :meth:`TeleopMachine.step` takes the
 latest :class:`Observation` and returns the :class:`Command` objects to send. The force only changes between lifts:
-during a lift the gap is frozen, so a lift tests one force. The force limit holds throughout: a target above it is
-refused, and the manual close refuses to squeeze within ``force_limit_margin_n`` of it.
+during a lift the gap is frozen, so a lift tests one force. The force limit holds throughout: a target within
+``force_limit_margin_n`` of it is refused (the gripper caps the force at the limit, so it could never settle there);
+a manual close moves at most ``max_close_step_mm`` at a time, ends (the gap commanded to where the fingers are) once
+the grasp force reaches the limit less the margin, and is refused from there; and a grasp force above the limit
+loosens the grip from where the fingers are.
 
 Operator commands (the same words in a terminal's keys and in the line mode, see :data:`KEYS`)::
 
     open [MM]        open by MM (default: the fine step, 1 mm); manual gap control
-    close [MM]       close by MM (default 1 mm); manual gap control
+    close [MM]       close by MM (default 1 mm, at most max_close_step_mm); manual gap control
     force N|+|-      hold the grasp force at N newtons, or 0.25 N more / less than the current target
     lift             lift 50 mm at 5 mm/s (once the force has settled at the target)
     lower            lower to the grasp pose
@@ -129,8 +132,9 @@ class TeleopParams:
 
     The force-holding controller moves the commanded gap at ``force_gain_mm_per_n_s`` mm/s per newton of force
     error, at most ``max_hold_speed_mm_s``; without contact it closes at ``search_speed_mm_s``. The force counts as
-    settled once it has stayed within ``force_tolerance_n`` of the target for ``settle_s``. A lift holds when the
-    object stayed in the grasp without a slip for ``hold_s`` at the top.
+    settled once it has stayed within ``force_tolerance_n`` of the target for ``settle_s``; a lift waits for that at
+    most ``settle_timeout_s`` and is then cancelled. A lift holds when the object stayed in the grasp without a slip
+    for ``hold_s`` at the top. A manual close moves the commanded gap at most ``max_close_step_mm`` at a time.
     """
 
     fine_step_mm: float = 1.0
@@ -145,6 +149,7 @@ class TeleopParams:
     hold_s: float = 1.0
     gap_still_mm: float = 0.05
     gap_still_s: float = 0.1
+    max_close_step_mm: float = 5.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -224,7 +229,8 @@ def check_evidence(
     """Whether the lifts prove F* by the paper's manual procedure.
 
     F* is proven when the latest judged lift at F* held, and the latest judged lift at F* - step_n slipped or
-    dropped; at the minimum force (min_force_n) the held lift alone proves it. With f_star_n None, the lowest
+    dropped; at the minimum force (min_force_n) the held lift alone proves it. It is not proven while the latest
+    judged lift at any target below F* held: the minimum is then at most that target. With f_star_n None, the lowest
     target force that is proven is taken. Lifts that were lowered early or aborted are no evidence either way.
     """
     if f_star_n is not None:
@@ -269,6 +275,17 @@ def _check_one(lifts: Sequence[LiftResult], f_star_n: float, step_n: float, min_
             False, f_star_n, held, failed,
             f"the latest lift at {below_n:.2f} N (lift {failed.index}) held too, so F* is lower than "
             f"{f_star_n:.2f} N",
+        )
+    lower_held = [
+        latest for target_n in sorted({lift.target_force_n for lift in lifts if lift.target_force_n < below_n - _EPS_N})
+        if (latest := _latest_at(lifts, target_n)) is not None and latest.status is LiftStatus.HELD
+    ]
+    if lower_held:
+        lowest = lower_held[0]
+        return Evidence(
+            False, f_star_n, held, failed,
+            f"the latest lift at {lowest.target_force_n:.2f} N (lift {lowest.index}) held, so F* is at most "
+            f"{lowest.target_force_n:.2f} N, not {f_star_n:.2f} N",
         )
     return Evidence(
         True, f_star_n, held, failed,
@@ -331,9 +348,10 @@ class TeleopMachine:
         self.teleop = teleop
         self.open_gap_mm = open_gap_mm
         self.min_gap_mm = min_gap_mm
-        if teleop.min_force_n >= params.force_limit_n:
+        if teleop.min_force_n > self.max_target_n + _EPS_N:
             raise ConfigurationError(
-                f"the minimum teleop force {teleop.min_force_n} N is not below the force limit {params.force_limit_n} N"
+                f"the minimum teleop force {teleop.min_force_n} N is above {self.max_target_n:g} N, the force limit "
+                f"{params.force_limit_n} N less its margin {params.force_limit_margin_n} N"
             )
         self.phase = Phase.STARTING
         self.events: list[Event] = []
@@ -364,6 +382,7 @@ class TeleopMachine:
         self._gap_ref_mm: float | None = None
         self._gap_ref_s = 0.0
         self._gap_moving = False
+        self._gap_closing = False
         self._quitting = False
         self._obs: Observation | None = None
         self._t_phase_s = 0.0
@@ -379,6 +398,17 @@ class TeleopMachine:
     def gap_command_mm(self) -> float:
         """The gap last commanded."""
         return self._gap_command_mm
+
+    @property
+    def max_target_n(self) -> float:
+        """The highest target force taken: the force limit less its margin (the gripper caps the force at the limit,
+        so a target there could never settle)."""
+        return round(self.params.force_limit_n - self.params.force_limit_margin_n, 6)
+
+    @property
+    def close_stop_n(self) -> float:
+        """The grasp force at which a manual close ends: the force limit less its margin."""
+        return self.max_target_n
 
     @property
     def mode(self) -> str:
@@ -479,6 +509,7 @@ class TeleopMachine:
         if self._lift is not None:
             self._lift.peak_force_n = max(self._lift.peak_force_n, obs.grasp_force_n)
         self._track_gap(obs)
+        self._end_close_at_limit(obs)
         self._check_force_limit(obs)
         if self._wait_until_s is not None and obs.t_s >= self._wait_until_s:
             self._wait_until_s = None
@@ -522,7 +553,10 @@ class TeleopMachine:
             self._lift_requested_s = t_s
             if self.settled:
                 return Feedback(True, f"lifting at {self.target_force_n:.2f} N")
-            return Feedback(True, f"lift starts once the force has settled at {self.target_force_n:.2f} N")
+            return Feedback(
+                True, f"lift starts once the force has settled at {self.target_force_n:.2f} N (cancelled if it has "
+                f"not within {self.teleop.settle_timeout_s:g} s; lower cancels it)",
+            )
         if op.word == "accept":
             return self._accept(op, t_s)
         raise AssertionError(f"unhandled command {op}")
@@ -530,21 +564,26 @@ class TeleopMachine:
     def _manual_gap(self, op: OperatorCommand, t_s: float) -> Feedback:
         step_mm = float(op.value) if isinstance(op.value, float) else self.teleop.fine_step_mm
         force_n = self._obs.grasp_force_n if self._obs else 0.0
+        capped = ""
         if op.word == "close":
-            if force_n + self.params.force_limit_margin_n > self.params.force_limit_n:
+            if force_n >= self.close_stop_n - _EPS_N:
                 return Feedback(
                     False,
-                    f"close: the grasp force {force_n:.2f} N is within {self.params.force_limit_margin_n} N of the "
+                    f"close: the grasp force {force_n:.2f} N is within {self.params.force_limit_margin_n:g} N of the "
                     f"force limit {self.params.force_limit_n:g} N",
                 )
+            if step_mm > self.teleop.max_close_step_mm:
+                step_mm = self.teleop.max_close_step_mm
+                capped = f", a close moves at most {step_mm:g} mm at a time"
             gap_mm = max(self.min_gap_mm, self._gap_command_mm - step_mm)
         else:
             gap_mm = min(self.open_gap_mm, self._gap_command_mm + step_mm)
         self._release_force_hold()
         self._command_gap(gap_mm)
         self._gap_moving = True
+        self._gap_closing = op.word == "close"
         self._gap_ref_mm = None
-        return Feedback(True, f"{op.word} to {gap_mm:.1f} mm (manual gap control)")
+        return Feedback(True, f"{op.word} to {gap_mm:.1f} mm (manual gap control{capped})")
 
     def _set_force(self, op: OperatorCommand, t_s: float) -> Feedback:
         step_n = self.teleop.force_step_n
@@ -562,9 +601,13 @@ class TeleopMachine:
             return Feedback(False, f"force {target_n:g}: targets are on the {step_n:g} N grid")
         if target_n < self.teleop.min_force_n - _EPS_N:
             return Feedback(False, f"force {target_n:g}: the minimum is {self.teleop.min_force_n:g} N")
-        if target_n > self.params.force_limit_n + _EPS_N:
+        if target_n > self.max_target_n + _EPS_N:
+            p = self.params
             return Feedback(
-                False, f"force {target_n:g}: above the force limit {self.params.force_limit_n:g} N, refused"
+                False,
+                f"force {target_n:g}: above {self.max_target_n:g} N, the force limit {p.force_limit_n:g} N less its "
+                f"margin {p.force_limit_margin_n:g} N (the gripper caps the force at the limit, so it could not "
+                "settle there), refused",
             )
         self.target_force_n = target_n
         self._settled.since_s = None
@@ -635,16 +678,21 @@ class TeleopMachine:
         if settled_for_s >= self.teleop.settle_s and not self._settle_reported:
             self._settle_reported = True
             self.messages.append(f"grasp force settled at {target_n:.2f} N")
-        waited_s = obs.t_s - max(self._target_since_s, self._lift_requested_s or -math.inf)
-        if not self.settled and not self._settle_reported and waited_s > self.teleop.settle_timeout_s:
+        timeout_s = self.teleop.settle_timeout_s
+        if not self.settled and not self._settle_reported and obs.t_s - self._target_since_s > timeout_s:
             self._settle_reported = True
             self.messages.append(
-                f"the grasp force did not settle at {target_n:.2f} N within {self.teleop.settle_timeout_s:g} s "
+                f"the grasp force did not settle at {target_n:.2f} N within {timeout_s:g} s "
                 f"(it is {obs.grasp_force_n:.2f} N)"
             )
-            if self._lift_requested_s is not None:
-                self._lift_requested_s = None
-                self.messages.append("lift cancelled")
+        # A pending lift waits on a timeout of its own, also when it was asked for after the message above.
+        requested_s = self._lift_requested_s
+        if requested_s is not None and not self.settled and obs.t_s - requested_s > timeout_s:
+            self._lift_requested_s = None
+            self.messages.append(
+                f"lift cancelled: the grasp force did not settle at {target_n:.2f} N within {timeout_s:g} s of the "
+                f"lift (it is {obs.grasp_force_n:.2f} N)"
+            )
         if self._lift_requested_s is not None and settled_for_s >= self.teleop.settle_s:
             self._start_lift(obs, target_n)
 
@@ -811,7 +859,27 @@ class TeleopMachine:
                 f"grasp force {obs.grasp_force_n:.2f} N is above the force limit {p.force_limit_n:g} N: loosening"
             )
             if self.phase is Phase.READY and self.target_force_n is None:
-                self._command_gap(min(self.open_gap_mm, self._gap_command_mm + self.teleop.fine_step_mm))
+                # From where the fingers are: the commanded gap may lie far inside the object (a compliant gripper
+                # squeezes towards it), and opening from there would keep the grip at the limit for seconds.
+                self._gap_moving = False
+                self._command_gap(min(self.open_gap_mm, obs.gap_mm + self.teleop.fine_step_mm))
+
+    def _end_close_at_limit(self, obs: Observation) -> None:
+        """End a manual close once the grasp force reaches the force limit less its margin: command the measured
+        gap, so that the fingers squeeze no further."""
+        if not (self._gap_moving and self._gap_closing) or obs.grasp_force_n < self.close_stop_n - _EPS_N:
+            return
+        self._gap_moving = False
+        gap_mm = min(self.open_gap_mm, max(self.min_gap_mm, obs.gap_mm))
+        self._command_gap(gap_mm)
+        p = self.params
+        self._event(obs.t_s, "close_stopped", f"close stopped at {gap_mm:.1f} mm at {obs.grasp_force_n:.2f} N",
+                    force_n=obs.grasp_force_n, gap_mm=gap_mm)
+        self.messages.append(
+            f"close stopped at {gap_mm:.1f} mm: the grasp force {obs.grasp_force_n:.2f} N reached "
+            f"{self.close_stop_n:g} N, the force limit {p.force_limit_n:g} N less its margin "
+            f"{p.force_limit_margin_n:g} N"
+        )
 
     def _track_gap(self, obs: Observation) -> None:
         """Manual moves end when the gap reaches the command, or stops moving (the fingers on the object)."""

@@ -62,6 +62,20 @@ def test_f_star_needs_a_held_lift_at_it_and_a_failed_lift_just_below() -> None:
     assert check_evidence([_lift(1, 0.25, held)]).ok
 
 
+def test_f_star_is_refused_when_the_latest_lift_at_a_lower_force_held() -> None:
+    held, slipped = LiftStatus.HELD, LiftStatus.SLIPPED
+    lifts = [_lift(1, 1.75, held), _lift(2, 1.5, slipped), _lift(3, 1.0, held)]
+    # 1.75 N held and 1.5 N slipped, but 1.0 N held since: the minimum is at most 1.0 N.
+    at = check_evidence(lifts, 1.75)
+    assert not at.ok
+    assert "the latest lift at 1.00 N (lift 3) held, so F* is at most 1.00 N, not 1.75 N" in at.reason
+    assert not check_evidence(lifts).ok
+    # Once 1.0 N has failed again on a later lift, 1.75 N is proven again.
+    assert check_evidence([*lifts, _lift(4, 1.0, slipped)]).f_star_n == 1.75
+    # A lower lift that was not judged (lowered early) is no evidence either way.
+    assert check_evidence([*lifts[:2], _lift(3, 1.0, LiftStatus.INCOMPLETE)]).ok
+
+
 def test_command_lines_parse_and_bad_ones_are_named() -> None:
     assert parse_command("force 2.5") == OperatorCommand("force", 2.5)
     assert parse_command("  FORCE +  ") == OperatorCommand("force", "+")
@@ -113,11 +127,16 @@ def test_targets_above_the_force_limit_off_the_grid_or_while_lifted_are_refused(
                             open_gap_mm=plant.open_gap_mm, min_gap_mm=0.0)
     _drive(machine, plant, [])
     assert not machine.command(OperatorCommand("force", 3.25)).ok
+    # At the limit or within its margin (0.25 N): the gripper caps the force at the limit, it could never settle.
+    at_limit = machine.command(OperatorCommand("force", 3.0))
+    assert not at_limit.ok and "above 2.75 N, the force limit 3 N less its margin 0.25 N" in at_limit.message
     assert not machine.command(OperatorCommand("force", 1.1)).ok
     assert not machine.command(OperatorCommand("force", 0.1)).ok
     assert not machine.command(OperatorCommand("force", "-")).ok
     assert not machine.command(OperatorCommand("lift")).ok  # no target yet
-    assert machine.command(OperatorCommand("force", 3.0)).ok
+    assert machine.command(OperatorCommand("force", 2.5)).ok
+    assert machine.command(OperatorCommand("force", "+")).ok and machine.target_force_n == 2.75
+    assert not machine.command(OperatorCommand("force", "+")).ok and machine.target_force_n == 2.75
     _drive(machine, plant, ["lift"])
     assert machine.lifted
     assert not machine.command(OperatorCommand("force", 2.0)).ok  # only between lifts
@@ -134,7 +153,75 @@ def test_targets_above_the_force_limit_off_the_grid_or_while_lifted_are_refused(
             plant.advance()
         forces.append(plant.force_n())
     assert max(forces) <= 3.0
-    assert "force limit" in machine.command(OperatorCommand("close", 1.0)).message
+    assert any(m.startswith("close stopped") and "force limit 3 N" in m for m in machine.drain_messages())
+
+
+def _manual_session(machine: TeleopMachine, plant, steps: int, forces: list[float]) -> None:
+    for _ in range(steps):
+        plant.apply(machine.step(plant.observe()))
+        forces.append(plant.force_n())
+        plant.advance()
+
+
+def test_a_long_manual_close_moves_a_few_mm_and_ends_before_the_force_limit(make_plant) -> None:
+    plant = make_plant(stiffness_n_per_mm=0.135)  # 5 mm steps from 104 mm: 2.16 N at 44 mm, 2.835 N at 39 mm
+    machine = TeleopMachine(ProtocolParams(force_limit_n=3.0), TeleopParams(), open_gap_mm=plant.open_gap_mm,
+                            min_gap_mm=0.0)
+    _drive(machine, plant, [])
+    forces: list[float] = []
+    feedback = machine.command(OperatorCommand("close", 500.0))
+    assert feedback.ok and "close to 99.0 mm" in feedback.message and "at most 5 mm at a time" in feedback.message
+    messages: list[str] = []
+    for _ in range(30):
+        _manual_session(machine, plant, 100, forces)
+        messages.extend(machine.drain_messages())
+        if any(m.startswith("close stopped") for m in messages):
+            break
+        machine.command(OperatorCommand("close", 500.0))
+    stopped = [m for m in messages if m.startswith("close stopped")]
+    assert stopped and (
+        "at 60.0 mm: the grasp force 2.83 N reached 2.75 N, the force limit 3 N less its margin 0.25 N" in stopped[0])
+    # The close ended at the measured gap: the fingers squeeze no further.
+    assert machine.gap_command_mm == pytest.approx(60.0, abs=0.01) and plant.force_n() == 0.0
+    assert max(forces) <= 3.0
+    assert not any("above the force limit" in m for m in messages)
+
+
+def test_above_the_force_limit_the_grip_loosens_from_where_the_fingers_are(make_plant) -> None:
+    plant = make_plant()
+    machine = TeleopMachine(ProtocolParams(force_limit_n=3.0), TeleopParams(), open_gap_mm=plant.open_gap_mm,
+                            min_gap_mm=0.0)
+    _drive(machine, plant, [])
+    forces: list[float] = []
+    for _ in range(13):  # 5 mm at a time to 39 mm: 2.625 N on the 60 mm object
+        machine.command(OperatorCommand("close", 5.0))
+        _manual_session(machine, plant, 100, forces)
+    assert machine.gap_command_mm == pytest.approx(39.0) and plant.force_n() == pytest.approx(2.625)
+    machine.drain_messages()
+    # The object swells and pushes the fingers open to 80 mm: 5.1 N with the gap still commanded at 39 mm.
+    plant.width_mm = plant.gap_mm = 80.0
+    forces.clear()
+    _manual_session(machine, plant, 500, forces)
+    loosening = [m for m in machine.drain_messages() if "above the force limit" in m]
+    assert len(loosening) == 1  # one loosening, 1 mm beyond the fingers, not 1 mm from 39 mm each time
+    assert machine.gap_command_mm == pytest.approx(81.0, abs=0.01) and plant.force_n() == 0.0
+    assert sum(f > 3.0 for f in forces) <= 5
+
+
+def test_a_lift_after_the_force_did_not_settle_times_out_and_lower_cancels_one(make_plant) -> None:
+    plant = make_plant(hold_force_n=1.0)
+    # The fingers stop at 50 mm on a 60 mm object: at most 1.25 N, so a 2 N target never settles.
+    machine = TeleopMachine(ProtocolParams(), TeleopParams(settle_timeout_s=0.5), open_gap_mm=plant.open_gap_mm,
+                            min_gap_mm=50.0)
+    messages = _drive(machine, plant, ["force 2"], max_steps=5_000)
+    assert any("did not settle at 2.00 N" in m for m in messages)
+    messages = _drive(machine, plant, ["lift"], max_steps=5_000)  # before: pending for ever, never idle
+    assert machine.idle and machine.lifts == []
+    assert any(m.startswith("lift cancelled: the grasp force did not settle at 2.00 N") for m in messages)
+    assert not machine.command(OperatorCommand("lower")).ok  # nothing to cancel any more
+    assert machine.command(OperatorCommand("lift")).ok and not machine.idle
+    lower = machine.command(OperatorCommand("lower"))
+    assert lower.ok and lower.message == "lift cancelled" and machine.idle
 
 
 # -- whole sessions on the sim rig ------------------------------------------------------------------------------------
@@ -207,10 +294,10 @@ def test_an_accept_without_evidence_is_refused_and_the_end_records_an_abort(tmp_
 
 
 def test_the_force_limit_holds_in_teleop(tmp_path: Path) -> None:
-    proc = teleop(tmp_path, "force 3.25\nforce 3\nwait 1\nquit\n", "--object", "gelatin_box", "--force-limit-n", "3")
+    proc = teleop(tmp_path, "force 3\nforce 2.75\nwait 1\nquit\n", "--object", "gelatin_box", "--force-limit-n", "3")
     assert proc.returncode == 3, proc.stderr
-    assert "refused: force 3.25: above the force limit 3 N" in proc.stderr
-    assert "holding the grasp force at 3.00 N" in proc.stderr
+    assert "refused: force 3: above 2.75 N, the force limit 3 N less its margin 0.25 N" in proc.stderr
+    assert "holding the grasp force at 2.75 N" in proc.stderr
     # No lift: nothing recorded, not even an empty pool.
     assert not (tmp_path / "pool").exists()
 
