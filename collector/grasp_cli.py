@@ -5,6 +5,7 @@ A plain function, registered by forcepool.collector.cli.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Optional
 
@@ -93,19 +94,25 @@ def grasp_command(
     The check is logged like a trial (MCAP) and recorded in POOL/grasp_checks/OBJECT/CHECK_ID/check.json.
 
     Exit codes: 0 appropriate, 10 insufficient, 11 overestimate, 12 damaged, 13 not judged (no contact, force
-    limit, timeout), 2 bad input (a force above the force limit, no F* in the pool), 4 device fault, 5 pool error,
+    limit, timeout), 2 bad input (a force that is not positive or not below the force limit by its margin, no F*
+    in the pool), 4 device fault, 5 pool error,
     130 interrupted.
     """
     obj = lookup_object(catalog, object_id)
     rig_spec = resolve_rig_spec(rig)
     params = protocol_params(protocol, rig_spec, force_limit_n)
     experience_pool = Pool(pool)
-    # Refuse before the rig opens: no F* to judge against, or a force above the limit.
-    reference_f_star(experience_pool, obj.id, f_star_n)
-    if force_n > params.force_limit_n:
+    # Refuse before the rig opens: a force that is not a positive number, one the gripper could not hold (it caps
+    # the force at the limit, so a target within the limit's margin never settles), or no F* to judge against.
+    if not (math.isfinite(force_n) and force_n > 0):
+        raise ConfigurationError(f"--force-n must be a positive number of newtons, got {force_n:g}")
+    max_force_n = round(params.force_limit_n - params.force_limit_margin_n, 6)
+    if force_n > max_force_n + 1e-9:
         raise ConfigurationError(
-            f"--force-n {force_n:g} N is above the force limit {params.force_limit_n:g} N: refused"
+            f"--force-n {force_n:g} N is above {max_force_n:g} N, the force limit {params.force_limit_n:g} N less its "
+            f"margin {params.force_limit_margin_n:g} N: refused"
         )
+    reference_f_star(experience_pool, obj.id, f_star_n)
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
             check = run_grasp_check(the_rig, obj, params, experience_pool, force_n=force_n, hold_s=hold_s, seed=seed,

@@ -120,6 +120,34 @@ def test_a_force_above_the_limit_is_refused() -> None:
         GraspMachine(ProtocolParams(force_limit_n=5.0), 6.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0)
 
 
+def test_a_force_that_is_not_positive_or_not_below_the_limit_by_its_margin_is_refused_before_the_rig_opens(
+    tmp_path: Path,
+) -> None:
+    pool_dir = tmp_path / "pool"
+    _measured(Pool(pool_dir), "gelatin_box", GELATIN_F_STAR_N)
+    cases = {
+        "-1": "--force-n must be a positive number of newtons, got -1",
+        "nan": "--force-n must be a positive number of newtons, got nan",
+        # The default force limit is 10 N: the gripper caps the force there, so 10 N could never be reached.
+        "10": "--force-n 10 N is above 9.75 N, the force limit 10 N less its margin 0.25 N: refused",
+    }
+
+    def refused(force: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [*GRASP, "--pool", str(pool_dir), "--object", "gelatin_box", "--force-n", force, "--hold-s", "1"],
+            capture_output=True, text=True, timeout=300,
+        )
+
+    with ThreadPoolExecutor(max_workers=3) as executor:
+        procs = dict(zip(cases, executor.map(refused, cases), strict=True))
+    for force, message in cases.items():
+        proc = procs[force]
+        assert proc.returncode == 2, (force, proc.stderr)
+        assert message in " ".join(proc.stderr.split()), proc.stderr
+        assert "grasp check of" not in proc.stderr  # the rig was never opened
+    assert grasp_checks(Pool(pool_dir)) == []
+
+
 # -- on the sim rig ---------------------------------------------------------------------------------------------------
 
 
@@ -199,5 +227,5 @@ def test_no_f_star_or_a_force_over_the_limit_is_refused_before_the_rig_moves(tmp
     no_f_star = grasp(pool_dir, "--object", "mug", "--force-n", "2")
     assert no_f_star.returncode == 2 and "no F* of 'mug'" in no_f_star.stderr
     over = grasp(pool_dir, "--object", "mug", "--force-n", "12", "--f-star-n", "2.5")
-    assert over.returncode == 2 and "above the force limit 10 N" in over.stderr
+    assert over.returncode == 2 and "above 9.75 N, the force limit 10 N" in over.stderr
     assert not (pool_dir / "grasp_checks").exists()
