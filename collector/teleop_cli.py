@@ -239,11 +239,17 @@ def offer_teleop(
     """After `collect run` ended with "needs teleoperation": offer to start teleoperation there and then.
 
     Only when standard input and standard output are both terminals (otherwise it returns 3 at once, asking
-    nothing). Returns the exit code for `collect run`: teleoperation's (0 with an accepted F*), or 3 when declined.
+    nothing). Returns the exit code for `collect run`: teleoperation's (0 with an accepted F*), or 3 when declined
+    (a no, Enter, or Ctrl-D).
     """
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
         return EXIT_NEEDS_TELEOP
-    if not Confirm.ask(f"start teleoperation of {object_id} now?", console=console, default=False):
+    try:
+        start = Confirm.ask(f"start teleoperation of {object_id} now?", console=console, default=False)
+    except EOFError:  # Ctrl-D: a no (Ctrl-C goes on as KeyboardInterrupt, to exit 130)
+        console.print()
+        start = False
+    if not start:
         console.print(f"later: collect teleop --object {object_id} --pool {pool}", markup=False)
         return EXIT_NEEDS_TELEOP
     return run_teleop_session(

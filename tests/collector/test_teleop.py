@@ -3,13 +3,16 @@ driven through standard input, as a script would."""
 
 from __future__ import annotations
 
+import io
 import json
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
+from rich.console import Console
 
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.teleop import (
@@ -22,6 +25,7 @@ from forcepool.collector.teleop import (
     check_evidence,
     parse_command,
 )
+from forcepool.collector.teleop_cli import offer_teleop
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import ConfigurationError
@@ -334,3 +338,17 @@ def test_quit_before_a_lift_leaves_nothing_and_quit_mid_lift_lowers_and_keeps_it
     assert log.complete
     assert log.arm_state["height_mm"].iloc[-1] < 1.0  # lowered before the end
     assert Pool(pool_dir).incomplete_sessions() == []
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_ctrl_d_at_the_offer_of_teleoperation_declines_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sys, "stdin", _Terminal(""))  # end of input at once, as Ctrl-D gives
+    monkeypatch.setattr(sys, "stdout", _Terminal())
+    console = Console(file=io.StringIO(), width=120)
+    code = offer_teleop(console, "pudding_box", "sim", Path("pool"))
+    assert code == 3
+    assert "later: collect teleop --object pudding_box --pool pool" in console.file.getvalue()
