@@ -91,7 +91,8 @@ def aggregate_force_n(forces_n: list[float], params: ProtocolParams) -> float:
     return ceil_to_step(combine(forces_n), params.round_step_n)
 
 
-def _utc_now() -> str:
+def utc_now() -> str:
+    """The time now in UTC, ISO 8601 to the millisecond (the sessions' started_at and ended_at)."""
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
@@ -115,7 +116,7 @@ def run_campaign(
     re-raised after the session is safely written.
     """
     result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
-    started_at = _utc_now()
+    started_at = utc_now()
     interrupted = False
     with pool.begin_session(obj.id) as session, LogWorker() as log_worker, OperatorInterrupt() as interrupt:
         trials = _TrialRecorder(rig, obj, params, seed, session, log_worker, interrupt, on_step)
@@ -146,7 +147,7 @@ def run_campaign(
             "rig": trials.rig_record,
             "seed": seed,
             "started_at": started_at,
-            "ended_at": _utc_now(),
+            "ended_at": utc_now(),
             "source": "auto",
             "status": result.status,
             "f_star_n": result.f_star_n,

@@ -16,7 +16,10 @@ What is recorded, in one pool session with source "teleop":
 - the status is "measured" with F* once the operator accepted it with the evidence (see
   :func:`forcepool.collector.teleop.check_evidence`), and "aborted" when the session ended otherwise (quit, end of
   input, Ctrl-C, a device fault) after at least one lift: the lifts are kept, with the reason;
-- a session that ends before its first lift records nothing (its staging directory is removed).
+- a session that ends before its first lift records nothing (its staging directory is removed);
+- a session that ends on an error (the rig's preparation, the log writer, a bug) stops the arm and opens the gripper
+  at once, records the lifts finished so far as "aborted" with the error as the reason (or logs that nothing was
+  recorded, and where its staging directory is), and re-raises the error.
 
 The session is committed atomically like every session (forcepool.datasets.pool), so a crash at any instant leaves
 no half-written session in the pool.
@@ -24,7 +27,6 @@ no half-written session in the pool.
 
 from __future__ import annotations
 
-import datetime as dt
 import logging
 import os
 import queue
@@ -43,7 +45,7 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from forcepool.collector.campaign import physical_object
+from forcepool.collector.campaign import physical_object, utc_now
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker, QueuedTrialLog
 from forcepool.collector.params import ProtocolParams
@@ -312,10 +314,6 @@ class TeleopResult:
     interrupted: bool = False
 
 
-def _utc_now() -> str:
-    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
-
-
 class _Pacer:
     """Keeps a simulated clock from running ahead of the wall clock while someone is waited for."""
 
@@ -534,24 +532,36 @@ def run_teleop(
     """Run one teleop session of obj on rig and record it in pool (see the module docstring for what is kept).
 
     A first Ctrl-C ends the session in order (lower, open) and records it; a second stops the arm and opens the
-    gripper at once. Either way the lifts so far are recorded, and KeyboardInterrupt is re-raised afterwards.
+    gripper at once. Either way the lifts so far are recorded, and KeyboardInterrupt is re-raised afterwards. Any
+    other error stops the arm and opens the gripper at once, records the lifts so far, and is re-raised.
     """
     teleop = teleop or TeleopParams(force_step_n=params.round_step_n, min_force_n=params.start_force_n)
     machine = TeleopMachine(params, teleop, open_gap_mm=rig.gripper.open_gap_mm, min_gap_mm=rig.gripper.min_gap_mm)
-    started_at = _utc_now()
+    started_at = utc_now()
     pool_existed = pool.root.exists()
     session = pool.begin_session(obj.id)
     interrupt_hard = False
-    with LogWorker() as log_worker, OperatorInterrupt() as interrupt:
-        rig.prepare_trial(physical_object(obj))
-        loop = _TeleopLoop(
-            rig, obj, params, teleop, seed, session, log_worker, interrupt, source, display, display_every
-        )
-        try:
-            interrupt_hard = loop.run_session(machine)
-        finally:
-            loop.finish()
-        interrupted = interrupt.requested or interrupt_hard
+    loop: _TeleopLoop | None = None
+    released = False
+    try:
+        with LogWorker() as log_worker, OperatorInterrupt() as interrupt:
+            try:
+                rig.prepare_trial(physical_object(obj))
+                loop = _TeleopLoop(
+                    rig, obj, params, teleop, seed, session, log_worker, interrupt, source, display, display_every
+                )
+                interrupt_hard = loop.run_session(machine)
+                loop.finish()
+            except BaseException as error:
+                released = True
+                _release_after_error(rig, machine, loop, error)
+                raise
+            interrupted = interrupt.requested or interrupt_hard
+    except BaseException as error:
+        if not released:  # the log writer or the interrupt handler failed to start or stop
+            _emergency_release(rig)
+        _record_after_error(obj, params, teleop, seed, note, started_at, machine, loop, session, source, error)
+        raise
     accepted = machine.accepted
     reason = None if accepted else (machine.end_reason or "ended without an accepted F*")
     if not loop.trials:
@@ -560,43 +570,124 @@ def run_teleop(
                               machine.fault, interrupted)
     else:
         status = TeleopStatus.MEASURED if accepted else TeleopStatus.ABORTED
-        roles = {}
-        if accepted is not None:
-            if accepted.held is not None:
-                roles[accepted.held.index] = "held_at_f_star"
-            if accepted.failed is not None:
-                roles[accepted.failed.index] = "failed_below_f_star"
-        trials = [{**trial, "evidence": roles.get(trial["index"])} for trial in loop.trials]
-        record: dict[str, Any] = {
-            "object": obj.to_dict(),
-            "protocol": params.as_record(),
-            "rig": loop.rig_record,
-            "seed": seed,
-            "started_at": started_at,
-            "ended_at": _utc_now(),
-            "source": SOURCE,
-            "status": status,
-            "f_star_n": accepted.f_star_n if accepted else None,
-            "failure_reason": reason,
-            "note": note,
-            "trials": trials,
-            "teleop": {
-                "evidence": None if accepted is None else {
-                    "held_trial": accepted.held.index if accepted.held else None,
-                    "failed_trial": accepted.failed.index if accepted.failed else None,
-                    "text": accepted.reason,
-                },
-                "rule": "F* accepted only after a lift at F* held without slip and a lift at F* - "
-                        f"{teleop.force_step_n:g} N slipped or dropped, or F* is the {teleop.min_force_n:g} N minimum",
-                "input": source.mode,
-                "operator_commands": loop.operator_commands,
-                "params": teleop.as_record(),
-                "fault": machine.fault,
-            },
-        }
+        record = _session_record(obj, params, teleop, seed, note, started_at, machine, loop, source, status, reason)
         session_dir = session.commit(record)
         result = TeleopResult(obj.id, status, accepted.f_star_n if accepted else None, reason, machine.lifts,
                               accepted, session_dir, machine.fault, interrupted)
     if interrupted:
         raise KeyboardInterrupt
     return result
+
+
+def _session_record(
+    obj: CatalogObject,
+    params: ProtocolParams,
+    teleop: TeleopParams,
+    seed: int,
+    note: str,
+    started_at: str,
+    machine: TeleopMachine,
+    loop: _TeleopLoop,
+    source: OperatorInput,
+    status: str,
+    reason: str | None,
+) -> dict[str, Any]:
+    """The session record of the lifts loop has recorded (F* and the evidence from the machine's accept)."""
+    accepted = machine.accepted if status == TeleopStatus.MEASURED else None
+    roles = {}
+    if accepted is not None:
+        if accepted.held is not None:
+            roles[accepted.held.index] = "held_at_f_star"
+        if accepted.failed is not None:
+            roles[accepted.failed.index] = "failed_below_f_star"
+    trials = [{**trial, "evidence": roles.get(trial["index"])} for trial in loop.trials]
+    return {
+        "object": obj.to_dict(),
+        "protocol": params.as_record(),
+        "rig": loop.rig_record,
+        "seed": seed,
+        "started_at": started_at,
+        "ended_at": utc_now(),
+        "source": SOURCE,
+        "status": status,
+        "f_star_n": accepted.f_star_n if accepted else None,
+        "failure_reason": reason,
+        "note": note,
+        "trials": trials,
+        "teleop": {
+            "evidence": None if accepted is None else {
+                "held_trial": accepted.held.index if accepted.held else None,
+                "failed_trial": accepted.failed.index if accepted.failed else None,
+                "text": accepted.reason,
+            },
+            "rule": "F* accepted only after a lift at F* held without slip and a lift at F* - "
+                    f"{teleop.force_step_n:g} N slipped or dropped, or F* is the {teleop.min_force_n:g} N minimum",
+            "input": source.mode,
+            "operator_commands": loop.operator_commands,
+            "params": teleop.as_record(),
+            "fault": machine.fault,
+        },
+    }
+
+
+def _emergency_release(rig: Rig) -> None:
+    """Stop the arm and open the gripper now, trying each even when the other fails."""
+    for action in (rig.arm.stop, lambda: rig.gripper.command_gap(rig.gripper.open_gap_mm)):
+        try:
+            action()
+        except Exception as error:  # noqa: BLE001 - keep trying the rest of the safe stop
+            _log.error("emergency release step failed: %s", error)
+
+
+def _release_after_error(rig: Rig, machine: TeleopMachine, loop: _TeleopLoop | None, error: BaseException) -> None:
+    """After an error in the session: the safe stop at once, then finish the log of the lift in progress (kept as
+    aborted) or drop the tail's, as far as the log writer still can."""
+    _log.error("the teleop session ended on an error (%s: %s): stopping the arm and opening the gripper",
+               type(error).__name__, error)
+    _emergency_release(rig)
+    if loop is None:
+        return
+    lift = machine.current_lift
+    try:
+        if lift is not None:
+            if lift.status is None:
+                lift.status = LiftStatus.ABORTED
+                lift.reason = f"the session ended on an error: {type(error).__name__}: {error}"
+            loop._close_segment(lift)
+        else:
+            loop.finish()
+    except Exception as close_error:  # noqa: BLE001 - the original error is the one to raise
+        what = f"lift {lift.index}" if lift is not None else "the tail after the last lift"
+        _log.error("the log of %s could not be finished: %s", what, close_error)
+
+
+def _record_after_error(
+    obj: CatalogObject,
+    params: ProtocolParams,
+    teleop: TeleopParams,
+    seed: int,
+    note: str,
+    started_at: str,
+    machine: TeleopMachine,
+    loop: _TeleopLoop | None,
+    session: SessionBuilder,
+    source: OperatorInput,
+    error: BaseException,
+) -> None:
+    """Record the lifts finished before error as an aborted session, or log clearly that nothing was recorded."""
+    staging = session.staging_dir
+    if loop is None or not loop.trials:
+        _log.error("nothing was recorded for %s (no lift was finished); the session's files stay in %s", obj.id,
+                   staging)
+        return
+    reason = f"ended on an error: {type(error).__name__}: {error}"
+    record = _session_record(obj, params, teleop, seed, note, started_at, machine, loop, source,
+                             TeleopStatus.ABORTED, reason)
+    try:
+        session_dir = session.commit(record)
+    except Exception as commit_error:  # noqa: BLE001 - the original error is the one to raise
+        _log.error("nothing was recorded for %s: the session of %d lift(s) could not be committed (%s); its files "
+                   "stay in %s", obj.id, len(loop.trials), commit_error, staging)
+        return
+    _log.error("recorded the %d lift(s) of %s so far as an aborted session in %s (staged in %s)", len(loop.trials),
+               obj.id, session_dir, staging)

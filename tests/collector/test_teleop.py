@@ -352,3 +352,105 @@ def test_ctrl_d_at_the_offer_of_teleoperation_declines_it(monkeypatch: pytest.Mo
     code = offer_teleop(console, "pudding_box", "sim", Path("pool"))
     assert code == 3
     assert "later: collect teleop --object pudding_box --pool pool" in console.file.getvalue()
+
+
+# -- a session that ends on an error ----------------------------------------------------------------------------------
+
+
+class _Script:
+    """The operator's input for run_teleop in-process: one line at a time once idle, like the line mode."""
+
+    mode = "lines"
+    waiting = False
+
+    def __init__(self, lines: list[str], on_line=None) -> None:
+        self.lines = list(lines)
+        self.on_line = on_line
+
+    def poll(self, idle: bool) -> list[str]:
+        if not idle or not self.lines:
+            return []
+        line = self.lines.pop(0)
+        if self.on_line is not None:
+            self.on_line(line)
+        return [line]
+
+    @property
+    def ended(self) -> bool:
+        return not self.lines
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture
+def sim_rig(monkeypatch: pytest.MonkeyPatch):
+    """The sim rig, with its safe-stop calls (arm stop, gripper open) counted."""
+    from forcepool.sim.rig import open_sim_rig
+
+    with open_sim_rig() as rig:
+        rig.safe_stops = []
+        stop, command_gap = rig.arm.stop, rig.gripper.command_gap
+        monkeypatch.setattr(rig.arm, "stop", lambda: (rig.safe_stops.append("stop"), stop())[1])
+
+        def gap(gap_mm: float) -> None:
+            if gap_mm >= rig.gripper.open_gap_mm:
+                rig.safe_stops.append("open")
+            command_gap(gap_mm)
+
+        monkeypatch.setattr(rig.gripper, "command_gap", gap)
+        yield rig
+
+
+def test_an_error_preparing_the_rig_releases_and_says_nothing_was_recorded(
+    sim_rig, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from forcepool.collector.teleop_session import run_teleop
+    from forcepool.datasets.catalog import load_catalog
+
+    def broken(obj) -> None:
+        raise RuntimeError("the object could not be placed")
+
+    sim_rig.prepare_trial = broken
+    pool = Pool(tmp_path / "pool")
+    with pytest.raises(RuntimeError, match="could not be placed"):
+        run_teleop(sim_rig, load_catalog().get("gelatin_box"), ProtocolParams(), pool, source=_Script([]))
+    assert sim_rig.safe_stops == ["stop", "open"]
+    [staging] = pool.incomplete_sessions()
+    assert f"nothing was recorded for gelatin_box (no lift was finished); the session's files stay in {staging}" in (
+        caplog.text)
+
+
+def test_a_log_writer_that_stops_after_a_lift_releases_records_the_lift_and_re_raises(
+    sim_rig, tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from forcepool.collector.log_worker import LogWorker
+    from forcepool.collector.teleop_session import run_teleop
+    from forcepool.datasets.catalog import load_catalog
+    from forcepool.protocols.errors import PoolError
+
+    broken = []
+    send = LogWorker.send
+
+    def flaky_send(self, batch) -> None:
+        if broken:
+            raise PoolError("the trial log writer process has stopped (test)")
+        send(self, batch)
+
+    monkeypatch.setattr(LogWorker, "send", flaky_send)
+    script = _Script(["force 1.75", "lift", "lower", "force 1.5", "wait 0.2"],
+                     on_line=lambda line: broken.append(line) if line.startswith("wait") else None)
+    pool = Pool(tmp_path / "pool")
+    params = ProtocolParams()
+    teleop_params = TeleopParams(force_step_n=0.25, min_force_n=0.25, hold_s=0.2)
+    with pytest.raises(PoolError, match="has stopped"):
+        run_teleop(sim_rig, load_catalog().get("gelatin_box"), params, pool, source=script, teleop=teleop_params)
+    assert sim_rig.safe_stops[-2:] == ["stop", "open"]
+    [session] = pool.sessions("gelatin_box")
+    assert session.status == "aborted" and session.source == "teleop"
+    assert session.record["failure_reason"] == (
+        "ended on an error: PoolError: the trial log writer process has stopped (test)")
+    [trial] = session.trials
+    assert trial.status == "held" and read_trial_log(trial.log_path).complete
+    assert f"recorded the 1 lift(s) of gelatin_box so far as an aborted session in {session.dir}" in caplog.text
+    assert pool.incomplete_sessions() == []
