@@ -25,7 +25,6 @@ are fsynced, so a crash leaves no half-written check (the same rule as the pool'
 
 from __future__ import annotations
 
-import datetime as dt
 import enum
 import json
 import logging
@@ -35,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from forcepool.collector.campaign import physical_object
+from forcepool.collector.campaign import physical_object, utc_now
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams
@@ -573,10 +572,6 @@ class _CheckBuilder:
         return self.final_dir
 
 
-def _utc_now() -> str:
-    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
-
-
 def run_grasp_check(
     rig: Rig,
     obj: CatalogObject,
@@ -606,7 +601,7 @@ def run_grasp_check(
     )
     simulated = is_simulated(rig)
     rig_record = rig.describe()
-    started_at = _utc_now()
+    started_at = utc_now()
     builder = _CheckBuilder(pool.root, obj.id)
     epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
     metadata = {
@@ -636,7 +631,7 @@ def run_grasp_check(
         "rig": rig_record,
         "seed": seed,
         "started_at": started_at,
-        "ended_at": _utc_now(),
+        "ended_at": utc_now(),
         "commanded_force_n": force_n,
         "hold_s": hold_s,
         "f_star_n": reference_n,
