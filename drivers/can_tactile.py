@@ -27,12 +27,10 @@ Rig file::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 import numpy as np
@@ -42,9 +40,8 @@ from forcepool.drivers.interfaces import DeviceInfo
 from forcepool.drivers.tactile_pipeline import (
     PipelineSettings,
     StreamingTactileSensor,
-    TactilePipeline,
-    resolve_calibration,
-    settings_from_mapping,
+    StreamSettings,
+    calibration_argument,
 )
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 
@@ -61,9 +58,10 @@ CAN_ERR_BUSOFF = 0x40  # SocketCAN error class bit in an error frame's id
 
 
 @dataclass(frozen=True)
-class CanTactileSettings:
+class CanTactileSettings(StreamSettings):
     """The keys of the ``[tactile]`` table with ``backend = "can"`` (see the module docstring)."""
 
+    what: ClassVar[str] = WHAT
     interface: str = "socketcan"
     channel: str = "can0"
     bitrate: int | None = None
@@ -129,17 +127,6 @@ class CanTactileSettings:
         """The numpy dtype of one value."""
         return np.dtype(f"{'<' if self.byte_order == 'little' else '>'}{'i' if self.signed else 'u'}{self.value_bytes}")
 
-    @classmethod
-    def known_keys(cls) -> tuple[str, ...]:
-        """Every key a ``[tactile]`` table may set for this backend."""
-        own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "pipeline")
-        return own + PipelineSettings.field_names()
-
-    @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> "CanTactileSettings":
-        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
-        return settings_from_mapping(cls, settings, WHAT)
-
     def encode(self, channels: Any) -> list[can.Message]:
         """The frames of one sample of six raw channel values (for tests and emulators)."""
         values = np.asarray(channels, dtype=float)
@@ -164,6 +151,7 @@ class CanTactile(StreamingTactileSensor):
 
     what = WHAT
     stale_hint = STALE_HINT
+    open_hint = OPEN_HINT
 
     def __init__(
         self,
@@ -172,11 +160,7 @@ class CanTactile(StreamingTactileSensor):
         clock: Callable[[], float] | None = None,
         calibration: FingerCalibration | None = None,
     ) -> None:
-        self.settings = settings
-        self.calibration = resolve_calibration(settings.calibration, calibration, WHAT)
-        super().__init__(
-            TactilePipeline(self.calibration, settings.pipeline), stale_timeout_s=settings.stale_timeout_s, clock=clock
-        )
+        super().__init__(settings, clock=clock, calibration=calibration)
         self._group = {arbitration_id: i for i, arbitration_id in enumerate(settings.arbitration_ids)}
         self._last_group = len(settings.arbitration_ids) - 1
         self._values = np.zeros(6)
@@ -194,12 +178,7 @@ class CanTactile(StreamingTactileSensor):
                 f"{WHAT}: cannot open CAN {settings.interface}:{settings.channel}: {error}",
                 hint="check the interface name and that the channel is up (ip link set can0 up type can bitrate ...)",
             ) from error
-        try:
-            self._start_reader("can-tactile-reader")
-            self.wait_for_first_sample(settings.open_timeout_s, OPEN_HINT)
-        except BaseException:
-            self.shutdown()
-            raise
+        self._start("can-tactile-reader")
 
     def _receive(self) -> None:
         try:
@@ -275,7 +254,5 @@ def open_can_tactile(
     ``clock`` timestamps the samples (default time.monotonic); ``calibration`` may be given as a FingerCalibration
     object, or (as the registry passes the rig file's setting) a path.
     """
-    if isinstance(calibration, (str, os.PathLike)):  # the rig file's path setting, passed by name
-        settings["calibration"] = os.fspath(calibration)
-        calibration = None
+    calibration = calibration_argument(calibration, settings)
     return CanTactile(CanTactileSettings.from_settings(settings), clock=clock, calibration=calibration)

@@ -21,12 +21,10 @@ Rig file::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import serial
 
@@ -36,9 +34,8 @@ from forcepool.drivers.serial_port import open_serial
 from forcepool.drivers.tactile_pipeline import (
     PipelineSettings,
     StreamingTactileSensor,
-    TactilePipeline,
-    resolve_calibration,
-    settings_from_mapping,
+    StreamSettings,
+    calibration_argument,
 )
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.protocols.forte import ForteLineParser
@@ -59,7 +56,7 @@ READ_CHUNK_BYTES = 4096
 
 
 @dataclass(frozen=True)
-class ForteSettings:
+class ForteSettings(StreamSettings):
     """The keys of the ``[tactile]`` table with ``backend = "forte"``.
 
     port: a pyserial URL (``/dev/serial/by-id/...`` recommended; an emulator's ``/dev/pts/N``). baud: nominal on
@@ -69,6 +66,7 @@ class ForteSettings:
     the pipeline and slip detector settings (given flat: ``smoothing``, ``slip_threshold``, ...).
     """
 
+    what: ClassVar[str] = WHAT
     port: str
     baud: int = 2_000_000
     rtscts: bool = True
@@ -89,23 +87,13 @@ class ForteSettings:
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
                 raise ConfigurationError(f"{WHAT}: {name} must be a positive number of seconds, got {value!r}")
 
-    @classmethod
-    def known_keys(cls) -> tuple[str, ...]:
-        """Every key a ``[tactile]`` table may set for this backend."""
-        own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "pipeline")
-        return own + PipelineSettings.field_names()
-
-    @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> "ForteSettings":
-        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
-        return settings_from_mapping(cls, settings, WHAT)
-
 
 class ForteFingers(StreamingTactileSensor):
     """The FORTE fingers on one serial port (see the module docstring). Open with :func:`open_forte_fingers`."""
 
     what = WHAT
     stale_hint = STALE_HINT
+    open_hint = OPEN_HINT
 
     def __init__(
         self,
@@ -114,23 +102,17 @@ class ForteFingers(StreamingTactileSensor):
         clock: Callable[[], float] | None = None,
         calibration: FingerCalibration | None = None,
     ) -> None:
-        self.settings = settings
-        self.calibration = resolve_calibration(settings.calibration, calibration, WHAT)
-        super().__init__(
-            TactilePipeline(self.calibration, settings.pipeline), stale_timeout_s=settings.stale_timeout_s, clock=clock
-        )
+        super().__init__(settings, clock=clock, calibration=calibration)
         self.parser = ForteLineParser()
         self._port = open_serial(
             settings.port, settings.baud, timeout_s=READ_TIMEOUT_S, what=WHAT, rtscts=settings.rtscts
         )
         try:
-            # Whatever the port buffered before the board's reset is stale or partial.
-            self._port.reset_input_buffer()
-            self._start_reader("forte-reader")
-            self.wait_for_first_sample(settings.open_timeout_s, OPEN_HINT)
-        except BaseException:
+            self._port.reset_input_buffer()  # what the port buffered before the board's reset is stale or partial
+        except (serial.SerialException, OSError) as error:
             self.shutdown()
-            raise
+            raise DeviceError(f"{WHAT}: cannot clear {settings.port}: {error}", hint=STALE_HINT) from error
+        self._start("forte-reader")
 
     def _receive(self) -> None:
         port = self._port
@@ -194,7 +176,5 @@ def open_forte_fingers(
     ``calibration`` may be given as a FingerCalibration object, or (as the registry passes the rig file's setting)
     a path.
     """
-    if isinstance(calibration, (str, os.PathLike)):  # the rig file's path setting, passed by name
-        settings["calibration"] = os.fspath(calibration)
-        calibration = None
+    calibration = calibration_argument(calibration, settings)
     return ForteFingers(ForteSettings.from_settings(settings), clock=clock, calibration=calibration)

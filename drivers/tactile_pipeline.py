@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.signal import get_window
@@ -506,6 +507,36 @@ class TactilePipeline:
         return (len(recent) - 1) / span
 
 
+class StreamSettings:
+    """What the settings of both streaming tactile drivers share: their keys and their parsing from a rig-file
+    table (their own fields, and the pipeline's by name). A subclass is a dataclass with a ``pipeline`` field and a
+    ``what`` class attribute naming the device."""
+
+    what: ClassVar[str] = "tactile sensor"
+
+    @classmethod
+    def known_keys(cls) -> tuple[str, ...]:
+        """Every key a ``[tactile]`` table may set for this backend."""
+        own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "pipeline")  # type: ignore[arg-type]
+        return own + PipelineSettings.field_names()
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any]) -> Any:
+        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
+        return settings_from_mapping(cls, settings, cls.what)
+
+
+def calibration_argument(
+    calibration: FingerCalibration | str | os.PathLike[str] | None, settings: dict[str, Any]
+) -> FingerCalibration | None:
+    """A factory's ``calibration`` argument as an object; a path (the registry passes the rig file's
+    ``calibration`` setting by name) is moved into ``settings`` instead."""
+    if isinstance(calibration, (str, os.PathLike)):
+        settings["calibration"] = os.fspath(calibration)
+        return None
+    return calibration
+
+
 def settings_from_mapping(cls: Any, settings: Mapping[str, Any], what: str) -> Any:
     """A driver's settings dataclass from a flat mapping: its own fields, and the pipeline's by their names.
 
@@ -543,23 +574,31 @@ def resolve_calibration(path: str | None, calibration: FingerCalibration | None,
 class StreamingTactileSensor(TactileSensor):
     """What the streaming tactile drivers share: a reader thread feeding a :class:`TactilePipeline`.
 
-    A subclass implements :meth:`_receive` (block briefly for data, push samples through :meth:`_accept`) and
-    :meth:`_close_transport`. This base owns the lock and condition, the staleness check on wall time, the
+    A subclass opens its transport after this base's ``__init__``, then calls :meth:`_start`; it implements
+    :meth:`_receive` (block briefly for data, push samples through :meth:`_accept`) and :meth:`_close_transport`.
+    This base owns the calibration and the pipeline, the lock and condition, the staleness check on wall time, the
     counters, :meth:`wait_for_samples`, and a shutdown that is safe to call twice.
+
+    ``settings`` is the driver's settings dataclass: it has ``calibration`` (a path or None), ``pipeline``
+    (PipelineSettings), ``stale_timeout_s`` and ``open_timeout_s``. A ``calibration`` object given here wins over
+    the path; ``clock`` (seconds) timestamps the samples.
     """
 
     what = "tactile sensor"
     stale_hint = "check the cable and the port, or replug the sensor"
+    open_hint = "check the port and that the sensor streams"
 
     def __init__(
         self,
-        pipeline: TactilePipeline,
+        settings: Any,
         *,
-        stale_timeout_s: float,
         clock: Callable[[], float] | None = None,
+        calibration: FingerCalibration | None = None,
     ) -> None:
-        self.pipeline = pipeline
-        self.stale_timeout_s = stale_timeout_s
+        self.settings = settings
+        self.calibration = resolve_calibration(settings.calibration, calibration, self.what)
+        self.pipeline = TactilePipeline(self.calibration, settings.pipeline)
+        self.stale_timeout_s = settings.stale_timeout_s
         self._clock = clock or time.monotonic
         self._lock = threading.Lock()
         self._condition = threading.Condition(self._lock)
@@ -574,9 +613,15 @@ class StreamingTactileSensor(TactileSensor):
 
     # -- the reader thread ----------------------------------------------------------------------------------------
 
-    def _start_reader(self, name: str) -> None:
-        self._thread = threading.Thread(target=self._reader, name=name, daemon=True)
-        self._thread.start()
+    def _start(self, thread_name: str) -> None:
+        """Start the reader thread and wait for the first valid sample; on any failure, shut down and re-raise."""
+        try:
+            self._thread = threading.Thread(target=self._reader, name=thread_name, daemon=True)
+            self._thread.start()
+            self.wait_for_first_sample(self.settings.open_timeout_s, self.open_hint)
+        except BaseException:
+            self.shutdown()
+            raise
 
     def _reader(self) -> None:
         while not self._stop.is_set():
