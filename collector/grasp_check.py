@@ -39,14 +39,9 @@ from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import (
-    CaptureImage,
-    Command,
-    Event,
     MoveArm,
     Observation,
-    SetGap,
-    StopArm,
-    ZeroTactile,
+    ProtocolMachine,
 )
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
@@ -134,12 +129,16 @@ class GraspResult:
         return self.lift_slip_events + self.hold_slip_events
 
 
-class GraspMachine:
-    """The grasp check as a state machine: the trial machine's interface (step, done, result, request_abort,
-    abandon, drain_events, state, gap_command_mm, slip_events), so TrialRunner drives it.
+class GraspMachine(ProtocolMachine):
+    """The grasp check as a state machine on the trial's base (forcepool.collector.protocol.ProtocolMachine), so
+    TrialRunner drives it like a trial.
 
     target_force_n is the commanded grasp force (at most params.force_limit_n); hold_s how long to hold at the top.
     """
+
+    states = GraspState
+    outcomes = GraspOutcome
+    what = "grasp check"
 
     def __init__(
         self,
@@ -159,19 +158,9 @@ class GraspMachine:
             )
         if not (math.isfinite(hold_s) and hold_s > 0):
             raise ConfigurationError(f"the hold must be a positive number of seconds, got {hold_s}")
-        self.params = params
+        super().__init__(params, open_gap_mm=open_gap_mm, min_gap_mm=min_gap_mm, object_width_mm=object_width_mm)
         self.target_force_n = float(target_force_n)
         self.hold_s = float(hold_s)
-        self.open_gap_mm = open_gap_mm
-        self.min_gap_mm = min_gap_mm
-        self.object_width_mm = object_width_mm
-        self.state: GraspState | None = None
-        self.events: list[Event] = []
-        self._pending: list[Command] = []
-        self._gap_command_mm = open_gap_mm
-        self._t_start_s: float | None = None
-        self._t_state_s = 0.0
-        self._t_prev_s = 0.0
         self._above_since_s: float | None = None
         self._low_since_s: float | None = None
         self._over_since_s: float | None = None
@@ -184,39 +173,19 @@ class GraspMachine:
         self._window: list[tuple[float, float]] = []
         self._peak_n = 0.0
         self._sustained_peak_n = 0.0
-        self._outcome: GraspOutcome | None = None
-        self._reason: str | None = None
-        self._abort_reason: str | None = None
         self._held_s = 0.0
-        self._result: GraspResult | None = None
 
     # -- the trial machine's interface ----------------------------------------------------------------------------
 
     @property
-    def done(self) -> bool:
-        """Whether the check has ended."""
-        return self.state is GraspState.DONE
-
-    @property
     def result(self) -> GraspResult:
         """The result; only once done."""
-        if self._result is None:
-            raise RuntimeError("the grasp check has not ended yet")
-        return self._result
-
-    @property
-    def gap_command_mm(self) -> float:
-        """The gap last commanded."""
-        return self._gap_command_mm
+        return super().result
 
     @property
     def slip_events(self) -> int:
         """Slip events so far."""
         return self._lift_slips + self._hold_slips
-
-    def request_abort(self, reason: str = "aborted by the operator") -> None:
-        """Abort at the next step: stop, lower, open, end."""
-        self._abort_reason = reason
 
     def abandon(self, obs: Observation, reason: str) -> None:
         """End at once after the caller stopped the devices itself (an emergency stop)."""
@@ -226,54 +195,15 @@ class GraspMachine:
             self._outcome = GraspOutcome.ABORTED
             self._reason = reason
         self._pending.clear()
-        self._finish(obs)
+        self._finish(obs, self._reason)
 
-    def drain_events(self) -> list[Event]:
-        """The events recorded since the last call."""
-        events, self.events = self.events, []
-        return events
-
-    def step(self, obs: Observation) -> list[Command]:
-        """Advance with the latest observation; returns the commands to send now."""
-        if self.state is None:
-            self._t_start_s = self._t_prev_s = obs.t_s
-            self._enter(GraspState.OPENING, obs)
-        if self.done:
-            return []
-        dt_s = max(0.0, obs.t_s - self._t_prev_s)
-        self._t_prev_s = obs.t_s
+    def _observe(self, obs: Observation) -> None:
         self._track_peak(obs)
-        timeout_s = self.params.timeout_s(self.state.value) if self.state is not GraspState.HOLDING else (
-            self.hold_s + 10.0)
-        if obs.device_fault is not None and self._outcome is None:
-            self._fail(GraspOutcome.DEVICE_FAULT, obs.device_fault, obs)
-        elif self._abort_reason is not None and self._outcome is None:
-            self._fail(GraspOutcome.ABORTED, self._abort_reason, obs)
-        elif obs.t_s - self._t_state_s > timeout_s:
-            reason = f"{self.state.value} took longer than {timeout_s:.1f} s"
-            if self._outcome is None:
-                self._fail(GraspOutcome.TIMEOUT, reason, obs)
-            else:
-                self._pending.append(StopArm())
-                self._reason = f"{self._reason}; then {reason}"
-                self._finish(obs)
-        else:
-            self._handlers[self.state](self, obs, dt_s)
-        commands, self._pending = self._pending, []
-        return commands
+
+    def _timeout_s(self, state: GraspState) -> float:
+        return self.hold_s + 10.0 if state is GraspState.HOLDING else self._timeouts_s[state]
 
     # -- states ---------------------------------------------------------------------------------------------------
-
-    def _opening(self, obs: Observation, dt_s: float) -> None:
-        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
-            self._enter(GraspState.ZEROING, obs)
-
-    def _zeroing(self, obs: Observation, dt_s: float) -> None:
-        if obs.t_s - self._t_state_s >= self.params.zero_duration_s:
-            self._enter(GraspState.CAPTURING, obs)
-
-    def _capturing(self, obs: Observation, dt_s: float) -> None:
-        self._enter(GraspState.APPROACHING, obs)
 
     def _approaching(self, obs: Observation, dt_s: float) -> None:
         p = self.params
@@ -340,24 +270,16 @@ class GraspMachine:
             self._event(obs, "outcome", f"held {self.hold_s:g} s at {mean_n:.3f} N", outcome="held", force_n=mean_n)
             self._enter(GraspState.LOWERING, obs)
 
-    def _lowering(self, obs: Observation, dt_s: float) -> None:
-        if obs.height_mm <= self.params.height_tolerance_mm:
-            self._enter(GraspState.RELEASING, obs)
-
-    def _releasing(self, obs: Observation, dt_s: float) -> None:
-        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
-            self._finish(obs)
-
     _handlers = {
-        GraspState.OPENING: _opening,
-        GraspState.ZEROING: _zeroing,
-        GraspState.CAPTURING: _capturing,
+        GraspState.OPENING: ProtocolMachine._opening,
+        GraspState.ZEROING: ProtocolMachine._zeroing,
+        GraspState.CAPTURING: ProtocolMachine._capturing,
         GraspState.APPROACHING: _approaching,
         GraspState.CLOSING: _closing,
         GraspState.LIFTING: _lifting,
         GraspState.HOLDING: _holding,
-        GraspState.LOWERING: _lowering,
-        GraspState.RELEASING: _releasing,
+        GraspState.LOWERING: ProtocolMachine._lowering,
+        GraspState.RELEASING: ProtocolMachine._releasing,
     }
 
     # -- helpers --------------------------------------------------------------------------------------------------
@@ -409,39 +331,8 @@ class GraspMachine:
         if window and obs.t_s - window[0][0] >= self.params.force_confirm_s * 0.999:
             self._sustained_peak_n = max(self._sustained_peak_n, min(f for _, f in window))
 
-    def _command_gap(self, gap_mm: float) -> None:
-        self._gap_command_mm = gap_mm
-        self._pending.append(SetGap(gap_mm))
-
-    def _enter(self, state: GraspState, obs: Observation) -> None:
-        previous = self.state
-        self.state = state
-        self._t_state_s = obs.t_s
-        self._event(obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
-                    state_from=previous.value if previous else None, state_to=state.value)
-        if state in (GraspState.OPENING, GraspState.RELEASING):
-            self._command_gap(self.open_gap_mm)
-        elif state is GraspState.ZEROING:
-            self._pending.append(ZeroTactile())
-        elif state is GraspState.CAPTURING:
-            self._pending.append(CaptureImage())
-        elif state is GraspState.LOWERING:
-            self._pending.append(MoveArm(0.0, self.params.lower_speed_mm_s))
-
-    def _event(self, obs: Observation, kind: str, text: str, **fields: Any) -> None:
-        self.events.append(Event(obs.t_s, kind, text, fields))
-
-    def _fail(self, outcome: GraspOutcome, reason: str, obs: Observation) -> None:
-        self._outcome = outcome
+    def _finish(self, obs: Observation, reason: str | None) -> None:
         self._reason = reason
-        self._event(obs, "outcome", f"{outcome.value}: {reason}", outcome=outcome.value, reason=reason)
-        self._pending.append(StopArm())
-        if obs.height_mm > self.params.height_tolerance_mm:
-            self._enter(GraspState.LOWERING, obs)
-        else:
-            self._enter(GraspState.RELEASING, obs)
-
-    def _finish(self, obs: Observation) -> None:
         self._enter(GraspState.DONE, obs)
         outcome = self._outcome or GraspOutcome.TIMEOUT
         hold = self._hold_forces

@@ -8,6 +8,10 @@ an :class:`Event` for the log.
 The trial, in states: opening -> zeroing -> capturing -> approaching -> closing -> lifting -> settling -> lowering ->
 releasing -> done. A failure (no contact, dropped, not lifted, force limit, device fault, timeout, aborted) stops the
 arm and leaves through lowering (when lifted) and releasing, so the object is always put down and let go.
+
+:class:`ProtocolMachine` holds what every such machine shares (the interface the trial runner drives, faults, aborts,
+timeouts, the common states and the exit); :class:`TrialMachine` is the trial on it, and the grasp check
+(forcepool.collector.grasp_check) is another.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any, Callable, ClassVar, Union
 
 from forcepool.collector.params import ProtocolParams
 
@@ -126,15 +130,22 @@ class TrialResult:
     peak_force_n: float
 
 
-_EXIT_STATES = (State.LOWERING, State.RELEASING, State.DONE)
+class ProtocolMachine:
+    """What the trial and the grasp check share: a pure state machine that opens, zeroes, captures the pre-grasp
+    image, does its own grasp and lift, and always leaves through lowering and releasing.
 
-
-class TrialMachine:
-    """The state machine of one trial.
-
-    object_width_mm, when known, lets the gripper close fast to just short of the object before closing slowly;
-    open_gap_mm and min_gap_mm are the gripper's range.
+    This base owns the machine's interface (step, done, result, request_abort, abandon, drain_events, state,
+    gap_command_mm), the per-step handling of device faults, abort requests and state timeouts, the common states
+    (opening, zeroing, capturing, lowering, releasing), the commands sent on entering them, and the exit after a
+    failure. A subclass names its ``states`` (an enum with at least OPENING, ZEROING, CAPTURING, APPROACHING,
+    LOWERING, RELEASING and DONE) and ``outcomes`` (with DEVICE_FAULT, ABORTED and TIMEOUT), gives ``_handlers``
+    for its states, and builds its result in :meth:`_finish`.
     """
+
+    states: ClassVar[Any]
+    outcomes: ClassVar[Any]
+    what: ClassVar[str] = "run"
+    _handlers: ClassVar[dict[Any, Callable[..., None]]]
 
     def __init__(
         self,
@@ -148,17 +159,176 @@ class TrialMachine:
         self.open_gap_mm = open_gap_mm
         self.min_gap_mm = min_gap_mm
         self.object_width_mm = object_width_mm
-        self._timeouts_s = {state: params.timeout_s(state.value) for state in State}
-        self.state: State | None = None
+        self._timeouts_s = {state: params.timeout_s(state.value) for state in self.states}
+        self.state: Any = None
         self.events: list[Event] = []
         self._pending: list[Command] = []
-        self._outcome: Outcome | None = None
+        self._outcome: Any = None
         self._reason: str | None = None
-        self._force_n: float | None = None
         self._t_start_s: float | None = None
         self._t_state_s = 0.0
         self._t_prev_s = 0.0
         self._gap_command_mm = open_gap_mm
+        self._abort_reason: str | None = None
+        self._result: Any = None
+
+    # -- public ---------------------------------------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has ended (the gripper is open again, or the exit could not continue)."""
+        return self.state is self.states.DONE
+
+    @property
+    def result(self) -> Any:
+        """The run's result; only once done."""
+        if self._result is None:
+            raise RuntimeError(f"the {self.what} has not ended yet")
+        return self._result
+
+    @property
+    def gap_command_mm(self) -> float:
+        """The gap last commanded."""
+        return self._gap_command_mm
+
+    def request_abort(self, reason: str = "aborted by the operator") -> None:
+        """Abort at the next step: stop the lift, lower, open, then end."""
+        self._abort_reason = reason
+
+    def drain_events(self) -> list[Event]:
+        """The events recorded since the last call."""
+        events, self.events = self.events, []
+        return events
+
+    def step(self, obs: Observation) -> list[Command]:
+        """Advance the machine with the latest observation; returns the commands to send now, in order."""
+        if self.state is None:
+            self._t_start_s = self._t_prev_s = obs.t_s
+            self._enter(self.states.OPENING, obs)
+        if self.done:
+            return []
+        self._observe(obs)
+        dt_s = max(0.0, obs.t_s - self._t_prev_s)
+        self._t_prev_s = obs.t_s
+
+        if obs.device_fault is not None and self._outcome is None:
+            self._fail(self.outcomes.DEVICE_FAULT, obs.device_fault, obs)
+        elif self._abort_reason is not None and self._outcome is None:
+            self._fail(self.outcomes.ABORTED, self._abort_reason, obs)
+        elif obs.t_s - self._t_state_s > self._timeout_s(self.state):
+            self._on_timeout(obs)
+        else:
+            self._handlers[self.state](self, obs, dt_s)
+        commands, self._pending = self._pending, []
+        return commands
+
+    # -- what a subclass adds -------------------------------------------------------------------------------------
+
+    def _observe(self, obs: Observation) -> None:  # noqa: B027 - a machine that tracks nothing keeps this default
+        """Called with every observation before its state's handler (peak forces and the like)."""
+
+    def _on_enter(self, state: Any) -> None:  # noqa: B027 - a machine with no state of its own keeps this default
+        """Called on entering ``state``, after the common entry commands."""
+
+    def _timeout_s(self, state: Any) -> float:
+        """How long ``state`` may last, in s."""
+        return self._timeouts_s[state]
+
+    def _finish(self, obs: Observation, reason: str | None) -> None:
+        """Enter DONE and build the result."""
+        raise NotImplementedError
+
+    # -- the common states ----------------------------------------------------------------------------------------
+
+    def _opening(self, obs: Observation, dt_s: float) -> None:
+        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
+            self._enter(self.states.ZEROING, obs)
+
+    def _zeroing(self, obs: Observation, dt_s: float) -> None:
+        if obs.t_s - self._t_state_s >= self.params.zero_duration_s:
+            self._enter(self.states.CAPTURING, obs)
+
+    def _capturing(self, obs: Observation, dt_s: float) -> None:
+        # The capture command went out on entry; the runner executes it before the next observation.
+        self._enter(self.states.APPROACHING, obs)
+
+    def _lowering(self, obs: Observation, dt_s: float) -> None:
+        if obs.height_mm <= self.params.height_tolerance_mm:
+            self._enter(self.states.RELEASING, obs)
+
+    def _releasing(self, obs: Observation, dt_s: float) -> None:
+        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
+            self._finish(obs, self._reason)
+
+    # -- helpers --------------------------------------------------------------------------------------------------
+
+    def _enter(self, state: Any, obs: Observation) -> None:
+        previous = self.state
+        self.state = state
+        self._t_state_s = obs.t_s
+        self._event(
+            obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
+            state_from=previous.value if previous else None, state_to=state.value,
+        )
+        states = self.states
+        if state is states.OPENING or state is states.RELEASING:
+            self._command_gap(self.open_gap_mm)
+        elif state is states.ZEROING:
+            self._pending.append(ZeroTactile())
+        elif state is states.CAPTURING:
+            self._pending.append(CaptureImage())
+        elif state is states.LOWERING:
+            self._pending.append(MoveArm(0.0, self.params.lower_speed_mm_s))
+        self._on_enter(state)
+
+    def _command_gap(self, gap_mm: float) -> None:
+        self._gap_command_mm = gap_mm
+        self._pending.append(SetGap(gap_mm))
+
+    def _event(self, obs: Observation, kind: str, text: str, **fields: Any) -> None:
+        self.events.append(Event(obs.t_s, kind, text, fields))
+
+    def _fail(self, outcome: Any, reason: str, obs: Observation) -> None:
+        self._outcome = outcome
+        self._reason = reason
+        self._event(obs, "outcome", f"{outcome.value}: {reason}", outcome=outcome.value, reason=reason)
+        self._pending.append(StopArm())
+        if obs.height_mm > self.params.height_tolerance_mm:
+            self._enter(self.states.LOWERING, obs)
+        else:
+            self._enter(self.states.RELEASING, obs)
+
+    def _on_timeout(self, obs: Observation) -> None:
+        reason = f"{self.state.value} took longer than {self._timeout_s(self.state):.1f} s"
+        if self._outcome is None:
+            self._fail(self.outcomes.TIMEOUT, reason, obs)
+        else:
+            # Already leaving after an outcome and the exit itself is stuck: stop and end here.
+            self._pending.append(StopArm())
+            self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
+
+
+class TrialMachine(ProtocolMachine):
+    """The state machine of one trial.
+
+    object_width_mm, when known, lets the gripper close fast to just short of the object before closing slowly;
+    open_gap_mm and min_gap_mm are the gripper's range.
+    """
+
+    states = State
+    outcomes = Outcome
+    what = "trial"
+
+    def __init__(
+        self,
+        params: ProtocolParams,
+        *,
+        open_gap_mm: float,
+        min_gap_mm: float,
+        object_width_mm: float | None = None,
+    ) -> None:
+        super().__init__(params, open_gap_mm=open_gap_mm, min_gap_mm=min_gap_mm, object_width_mm=object_width_mm)
+        self._force_n: float | None = None
         self._slip_events = 0
         self._tightenings = 0
         self._last_slip_event_s = -math.inf
@@ -170,36 +340,18 @@ class TrialMachine:
         self._above_since_s: float | None = None
         self._over_limit_since_s: float | None = None
         self._settle_samples: list[tuple[float, float]] = []
-        self._abort_reason: str | None = None
-        self._result: TrialResult | None = None
 
     # -- public ---------------------------------------------------------------------------------------------------
 
     @property
-    def done(self) -> bool:
-        """Whether the trial has ended (the gripper is open again, or the exit could not continue)."""
-        return self.state is State.DONE
-
-    @property
     def result(self) -> TrialResult:
         """The trial's result; only once done."""
-        if self._result is None:
-            raise RuntimeError("the trial has not ended yet")
-        return self._result
-
-    @property
-    def gap_command_mm(self) -> float:
-        """The gap last commanded."""
-        return self._gap_command_mm
+        return super().result
 
     @property
     def slip_events(self) -> int:
         """Slip events counted so far."""
         return self._slip_events
-
-    def request_abort(self, reason: str = "aborted by the operator") -> None:
-        """Abort at the next step: stop the lift, lower, open, then end."""
-        self._abort_reason = reason
 
     def abandon(self, obs: Observation, reason: str) -> None:
         """End the trial at once, wherever it is, after the caller stopped the devices itself (an emergency stop).
@@ -214,47 +366,15 @@ class TrialMachine:
         self._pending.clear()
         self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
 
-    def drain_events(self) -> list[Event]:
-        """The events recorded since the last call."""
-        events, self.events = self.events, []
-        return events
-
-    def step(self, obs: Observation) -> list[Command]:
-        """Advance the machine with the latest observation; returns the commands to send now, in order."""
-        if self.state is None:
-            self._t_start_s = obs.t_s
-            self._t_prev_s = obs.t_s
-            self._enter(State.OPENING, obs)
-        if self.done:
-            return []
+    def _observe(self, obs: Observation) -> None:
         self._peak_force_n = max(self._peak_force_n, obs.grasp_force_n)
-        dt_s = max(0.0, obs.t_s - self._t_prev_s)
-        self._t_prev_s = obs.t_s
 
-        if obs.device_fault is not None and self._outcome is None:
-            self._fail(Outcome.DEVICE_FAULT, obs.device_fault, obs)
-        elif self._abort_reason is not None and self._outcome is None:
-            self._fail(Outcome.ABORTED, self._abort_reason, obs)
-        elif obs.t_s - self._t_state_s > self._timeouts_s[self.state]:
-            self._on_timeout(obs)
-        else:
-            self._handlers[self.state](self, obs, dt_s)
-        commands, self._pending = self._pending, []
-        return commands
+    def _on_enter(self, state: State) -> None:
+        self._above_since_s = None
+        if state is State.LIFTING:
+            self._pending.append(MoveArm(self.params.lift_height_mm, self.params.lift_speed_mm_s))
 
     # -- states ---------------------------------------------------------------------------------------------------
-
-    def _opening(self, obs: Observation, dt_s: float) -> None:
-        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
-            self._enter(State.ZEROING, obs)
-
-    def _zeroing(self, obs: Observation, dt_s: float) -> None:
-        if obs.t_s - self._t_state_s >= self.params.zero_duration_s:
-            self._enter(State.CAPTURING, obs)
-
-    def _capturing(self, obs: Observation, dt_s: float) -> None:
-        # The capture command went out on entry; the runner executes it before the next observation.
-        self._enter(State.APPROACHING, obs)
 
     def _approaching(self, obs: Observation, dt_s: float) -> None:
         target_mm = self._approach_target_mm()
@@ -337,24 +457,16 @@ class TrialMachine:
             )
             self._enter(State.LOWERING, obs)
 
-    def _lowering(self, obs: Observation, dt_s: float) -> None:
-        if obs.height_mm <= self.params.height_tolerance_mm:
-            self._enter(State.RELEASING, obs)
-
-    def _releasing(self, obs: Observation, dt_s: float) -> None:
-        if obs.gap_mm >= self.open_gap_mm - self.params.gap_tolerance_mm:
-            self._finish(obs, self._reason)
-
     _handlers = {
-        State.OPENING: _opening,
-        State.ZEROING: _zeroing,
-        State.CAPTURING: _capturing,
+        State.OPENING: ProtocolMachine._opening,
+        State.ZEROING: ProtocolMachine._zeroing,
+        State.CAPTURING: ProtocolMachine._capturing,
         State.APPROACHING: _approaching,
         State.CLOSING: _closing,
         State.LIFTING: _lifting,
         State.SETTLING: _settling,
-        State.LOWERING: _lowering,
-        State.RELEASING: _releasing,
+        State.LOWERING: ProtocolMachine._lowering,
+        State.RELEASING: ProtocolMachine._releasing,
     }
 
     # -- helpers --------------------------------------------------------------------------------------------------
@@ -417,52 +529,6 @@ class TrialMachine:
         if self.object_width_mm is None:
             return self._gap_command_mm
         return max(self.min_gap_mm, min(self.open_gap_mm, self.object_width_mm + self.params.approach_margin_mm))
-
-    def _enter(self, state: State, obs: Observation) -> None:
-        previous = self.state
-        self.state = state
-        self._t_state_s = obs.t_s
-        self._above_since_s = None
-        self._event(
-            obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
-            state_from=previous.value if previous else None, state_to=state.value,
-        )
-        if state is State.OPENING or state is State.RELEASING:
-            self._command_gap(self.open_gap_mm)
-        elif state is State.ZEROING:
-            self._pending.append(ZeroTactile())
-        elif state is State.CAPTURING:
-            self._pending.append(CaptureImage())
-        elif state is State.LIFTING:
-            self._pending.append(MoveArm(self.params.lift_height_mm, self.params.lift_speed_mm_s))
-        elif state is State.LOWERING:
-            self._pending.append(MoveArm(0.0, self.params.lower_speed_mm_s))
-
-    def _command_gap(self, gap_mm: float) -> None:
-        self._gap_command_mm = gap_mm
-        self._pending.append(SetGap(gap_mm))
-
-    def _event(self, obs: Observation, kind: str, text: str, **fields: Any) -> None:
-        self.events.append(Event(obs.t_s, kind, text, fields))
-
-    def _fail(self, outcome: Outcome, reason: str, obs: Observation) -> None:
-        self._outcome = outcome
-        self._reason = reason
-        self._event(obs, "outcome", f"{outcome.value}: {reason}", outcome=outcome.value, reason=reason)
-        self._pending.append(StopArm())
-        if obs.height_mm > self.params.height_tolerance_mm:
-            self._enter(State.LOWERING, obs)
-        else:
-            self._enter(State.RELEASING, obs)
-
-    def _on_timeout(self, obs: Observation) -> None:
-        reason = f"{self.state.value} took longer than {self._timeouts_s[self.state]:.1f} s"
-        if self._outcome is None:
-            self._fail(Outcome.TIMEOUT, reason, obs)
-        else:
-            # Already leaving after an outcome and the exit itself is stuck: stop and end here.
-            self._pending.append(StopArm())
-            self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
 
     def _finish(self, obs: Observation, reason: str | None) -> None:
         self._enter(State.DONE, obs)
