@@ -67,7 +67,7 @@ from forcepool.protocols.dynamixel import (
     parse_write,
 )
 from forcepool.protocols.errors import ConfigurationError, ProtocolError
-from forcepool.sim.pty_link import PseudoTerminal
+from forcepool.sim.pty_link import PseudoTerminal, serve_until_stopped
 
 _log = logging.getLogger(__name__)
 
@@ -639,14 +639,6 @@ def serve_gripper_emulator(
     ``on_ready(emulator)`` is called once it serves (to print the port, say). Returns the emulator's stats. The
     link is removed on return; a ``link`` path that exists and is not a link is a ConfigurationError.
     """
-    stop = stop_event or threading.Event()
     with DynamixelBusEmulator(servo_ids, link=link, physics=physics) as emulator:
         _log.info("emulated Dynamixel bus (IDs %s) on %s, linked at %s", list(servo_ids), emulator.port, link)
-        if on_ready is not None:
-            on_ready(emulator)
-        try:
-            while not stop.wait(0.2):
-                pass
-        except KeyboardInterrupt:
-            _log.info("emulator stopped by Ctrl-C")
-        return emulator.stats()
+        return serve_until_stopped(emulator, stop_event, on_ready)

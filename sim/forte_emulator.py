@@ -48,7 +48,7 @@ import numpy as np
 from forcepool.drivers.finger_calibration import FingerCalibration, FingerModel
 from forcepool.protocols.errors import ConfigurationError
 from forcepool.protocols.forte import CHANNELS, format_lines
-from forcepool.sim.pty_link import PseudoTerminal
+from forcepool.sim.pty_link import PseudoTerminal, serve_until_stopped
 
 _log = logging.getLogger(__name__)
 
@@ -350,15 +350,7 @@ def serve_fingers_emulator(
     streams (to print the port, say; it may call set_load). Returns the emulator's stats. The link is removed on
     return; a ``link`` path that exists and is not a link is a ConfigurationError.
     """
-    stop = stop_event or threading.Event()
     with ForteBoardEmulator(link=link, seed=seed, rate_hz=rate_hz, mode="standalone") as emulator:
         emulator.set_load(forces_n, slipping)
         _log.info("emulated FORTE board on %s, linked at %s", emulator.port, link)
-        if on_ready is not None:
-            on_ready(emulator)
-        try:
-            while not stop.wait(0.2):
-                pass
-        except KeyboardInterrupt:
-            _log.info("emulator stopped by Ctrl-C")
-        return emulator.stats()
+        return serve_until_stopped(emulator, stop_event, on_ready)

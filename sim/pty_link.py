@@ -10,12 +10,33 @@ from __future__ import annotations
 import logging
 import os
 import select
+import threading
 import tty
 from pathlib import Path
+from typing import Any, Callable
 
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 
 _log = logging.getLogger(__name__)
+
+
+def serve_until_stopped(
+    emulator: Any, stop_event: threading.Event | None, on_ready: Callable[[Any], None] | None
+) -> dict[str, int]:
+    """Keep a started emulator serving until Ctrl-C or ``stop_event`` is set; returns its stats.
+
+    ``on_ready(emulator)`` is called first (to print the port, say). The caller closes the emulator (and with it
+    the link), typically by a ``with`` block around this call.
+    """
+    stop = stop_event or threading.Event()
+    if on_ready is not None:
+        on_ready(emulator)
+    try:
+        while not stop.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        _log.info("emulator stopped by Ctrl-C")
+    return emulator.stats()
 
 
 class PseudoTerminal:
