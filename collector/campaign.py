@@ -1,7 +1,11 @@
-"""A campaign: the trials of one object on one rig, F* from their forces, and one session in the pool.
+"""A campaign: the trials of one object on one rig, F* from their forces verified by fixed-force lifts, and one
+session in the pool.
 
-Everything a campaign measures is kept: each trial's log and image, and the session record, whether the object was
-measured, needs teleoperation, or the campaign was interrupted.
+Everything a campaign measures is kept: each trial's log and image, each verification lift's log, and the session
+record, whether the object was measured, needs teleoperation, or the campaign was interrupted. The session's
+``f_star_n`` is the verified label (forcepool.collector.verification); the paper's rounded median stays beside it as
+``f_star_protocol_n``. With the protocol's ``verify`` off, ``f_star_n`` is the paper's label, recorded as not
+verified.
 """
 
 from __future__ import annotations
@@ -14,11 +18,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.protocol import Outcome, TrialMachine
 from forcepool.collector.trial import StepCallback, TrialRunner
+from forcepool.collector.verification import Verification, VerificationLift, lift_held, verify_label
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
 from forcepool.drivers.interfaces import PhysicalObject, Rig
@@ -62,6 +68,20 @@ class CampaignResult:
     failure_reason: str | None
     trials: list[TrialSummary] = field(default_factory=list)
     session_dir: Path | None = None
+    f_star_protocol_n: float | None = None
+    verification: Verification | None = None
+
+    @property
+    def verified(self) -> bool:
+        """Whether F* was proven by verification lifts."""
+        return self.verification is not None and self.verification.verified
+
+    @property
+    def device_fault(self) -> bool:
+        """Whether the campaign ended on a device fault (in a trial or a verification lift)."""
+        if self.verification is not None and self.verification.ended == LiftOutcome.DEVICE_FAULT.value:
+            return True
+        return bool(self.trials) and self.trials[-1].status == Outcome.DEVICE_FAULT.value
 
     @property
     def trial_forces_n(self) -> list[float]:
@@ -97,6 +117,7 @@ def utc_now() -> str:
 
 
 TrialCallback = Callable[[int, TrialSummary], None]
+LiftCallback = Callable[[int, float], None]
 
 
 def run_campaign(
@@ -109,11 +130,14 @@ def run_campaign(
     on_step: StepCallback | None = None,
     on_trial_start: Callable[[int], None] | None = None,
     on_trial_end: TrialCallback | None = None,
+    on_verification_lift: LiftCallback | None = None,
 ) -> CampaignResult:
-    """Measure one object: run params.trials trials (stopping at the first that fails) and record the session.
+    """Measure one object: run params.trials trials (stopping at the first that fails), verify the label with
+    fixed-force lifts (unless params.verify is off), and record the session.
 
-    The session is committed to the pool however the campaign ends, an interrupt included; a KeyboardInterrupt is
-    re-raised after the session is safely written.
+    on_verification_lift(index, target_force_n) is called as each verification lift starts. The session is
+    committed to the pool however the campaign ends, an interrupt included; a KeyboardInterrupt is re-raised after
+    the session is safely written.
     """
     result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
     started_at = utc_now()
@@ -136,6 +160,9 @@ def run_campaign(
                     break
                 if summary.status != Outcome.MEASURED.value:
                     break
+            _conclude(result, params, interrupted)
+            if result.status == CampaignStatus.MEASURED and params.verify:
+                interrupted = _verify(result, params, trials, on_verification_lift)
         except KeyboardInterrupt:
             # A second Ctrl-C, or one raised by a callback: keep what was measured so far.
             _log.warning("interrupted; recording the %d finished trials", len(result.trials))
@@ -151,8 +178,11 @@ def run_campaign(
             "source": "auto",
             "status": result.status,
             "f_star_n": result.f_star_n,
+            "f_star_protocol_n": result.f_star_protocol_n,
+            "verified": result.verified,
             "failure_reason": result.failure_reason,
             "trials": [asdict(t) for t in result.trials],
+            "verification": result.verification.as_record() if result.verification else None,
         }
         result.session_dir = session.commit(record)
     if interrupted:
@@ -184,8 +214,47 @@ class _TrialRecorder:
         self.interrupt = interrupt
         self.on_step = on_step
         self.rig_record = rig.describe()
+        self.lifts: list[VerificationLift] = []
         # Logs stamp rig-clock seconds after this epoch: the wall time at which the rig clock read zero.
         self.epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
+
+    def run_lift(self, index: int, target_force_n: float) -> VerificationLift:
+        """Make verification lift number index at target_force_n (a strict fixed-force lift, no new image)."""
+        rig, session, params = self.rig, self.session, self.params
+        wall_start_s = time.perf_counter()
+        rig.prepare_trial(self.physical)
+        machine = FixedForceLift(
+            params, target_force_n, params.verify_hold_s, open_gap_mm=rig.gripper.open_gap_mm,
+            min_gap_mm=rig.gripper.min_gap_mm, object_width_mm=self.physical.grasp_width_mm, strict=True,
+            capture_image=False,
+        )
+        log_path = session.verification_log_path(index)
+        metadata = {
+            "protocol": params.as_record(),
+            "object": self.obj.to_dict(),
+            "rig": self.rig_record,
+            "trial": {"index": index, "seed": self.seed, "kind": "verification"},
+            "verification": {"target_force_n": target_force_n, "hold_s": params.verify_hold_s},
+        }
+        with self.log_worker.open(log_path, self.epoch_ns, metadata) as log:
+            TrialRunner(rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)  # type: ignore[arg-type]
+        res = machine.result
+        lift = VerificationLift(
+            index=index,
+            target_force_n=target_force_n,
+            outcome=res.outcome.value,
+            held=lift_held(res.outcome),
+            reason=res.reason,
+            reached_force_n=res.reached_force_n,
+            hold_force_n=res.hold_force_n,
+            peak_force_n=res.peak_force_n,
+            slip_events=res.slip_events,
+            protocol_time_s=round(res.protocol_time_s, 6),
+            wall_time_s=round(time.perf_counter() - wall_start_s, 4),
+            log=log_path.relative_to(session.root).as_posix(),
+        )
+        self.lifts.append(lift)
+        return lift
 
     def run(self, index: int) -> TrialSummary:
         """Run trial number index and return its summary."""
@@ -225,8 +294,33 @@ class _TrialRecorder:
         )
 
 
+def _verify(
+    result: CampaignResult, params: ProtocolParams, trials: "_TrialRecorder", on_lift: LiftCallback | None
+) -> bool:
+    """Verify the protocol's label with fixed-force lifts; returns whether the operator interrupted them."""
+
+    def lift(index: int, target_force_n: float) -> VerificationLift:
+        if trials.interrupt.requested:
+            raise KeyboardInterrupt
+        if on_lift is not None:
+            on_lift(index, target_force_n)
+        return trials.run_lift(index, target_force_n)
+
+    assert result.f_star_protocol_n is not None
+    try:
+        result.verification = verify_label(result.f_star_protocol_n, params, lift)
+    except KeyboardInterrupt:
+        result.verification = Verification(False, None, result.f_star_protocol_n, "interrupted by the operator",
+                                           ended=LiftOutcome.ABORTED.value, lifts=trials.lifts)
+        return True
+    return result.verification.ended == LiftOutcome.ABORTED.value
+
+
 def _conclude(result: CampaignResult, params: ProtocolParams, interrupted: bool) -> None:
+    """Set the campaign's status and F* from its trials and, once verified, from the verification."""
     failed = [t for t in result.trials if t.status != Outcome.MEASURED.value]
+    verification = result.verification
+    result.f_star_n = None
     if interrupted:
         result.status = CampaignStatus.ABORTED
         result.failure_reason = "interrupted by the operator"
@@ -235,4 +329,12 @@ def _conclude(result: CampaignResult, params: ProtocolParams, interrupted: bool)
         result.failure_reason = f"trial {failed[0].index}: {failed[0].status}: {failed[0].reason}"
     elif len(result.trials) == params.trials:
         result.status = CampaignStatus.MEASURED
-        result.f_star_n = aggregate_force_n(result.trial_forces_n, params)
+        result.f_star_protocol_n = aggregate_force_n(result.trial_forces_n, params)
+        if verification is not None and not verification.verified:
+            result.status = CampaignStatus.NEEDS_TELEOP
+            result.failure_reason = f"the label {result.f_star_protocol_n:g} N could not be verified: " \
+                                    f"{verification.reason}"
+        elif verification is not None:
+            result.f_star_n = verification.f_star_n
+        elif not params.verify:
+            result.f_star_n = result.f_star_protocol_n

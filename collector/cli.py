@@ -38,7 +38,6 @@ from forcepool.collector.doctor import check_rig
 from forcepool.collector.emulate_cli import emulate_app
 from forcepool.collector.grasp_cli import grasp_command
 from forcepool.collector.pool_data_cli import describe_command, export_command, import_command
-from forcepool.collector.protocol import Outcome
 from forcepool.collector.teleop_cli import offer_teleop, pending_command, teleop_command
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
@@ -63,10 +62,13 @@ _out = out_console
 
 def _campaign_json(result: CampaignResult) -> dict[str, Any]:
     session = result.session_dir
+    verification = result.verification
     return {
         "object": result.object_id,
         "status": result.status,
         "f_star_n": result.f_star_n,
+        "verified": result.verified,
+        "f_star_protocol_n": result.f_star_protocol_n,
         "trial_forces_n": result.trial_forces_n,
         "failure_reason": result.failure_reason,
         "session": str(session) if session else None,
@@ -85,6 +87,13 @@ def _campaign_json(result: CampaignResult) -> dict[str, Any]:
             }
             for t in result.trials
         ],
+        "verification": None if verification is None else {
+            **verification.as_record(),
+            "lifts": [
+                {**dataclasses.asdict(lift), "log": str(session / lift.log) if session else lift.log}
+                for lift in verification.lifts
+            ],
+        },
     }
 
 
@@ -105,19 +114,30 @@ def run(
         help="The grasp force no command may exceed, in newtons (default: the rig file's, else the protocol "
         f"file's, else {DEFAULT_FORCE_LIMIT_N:g}); never above a rig file's own limit.",
     ),
+    verify: Optional[bool] = typer.Option(
+        None, "--verify/--no-verify",
+        help="Verify the label with fixed-force lifts (the default, or the protocol file's verify), or keep the "
+        "paper's rounded median alone.",
+    ),
     json_output: bool = JsonOption,
 ) -> int:
     """Measure one object's minimum grasp force F* and add the session to the pool.
 
-    Runs the protocol's trials (default 3), takes the median trial force rounded up to 0.25 N, and records the
-    session (trial logs, pre-grasp images, forces) in the pool. An object whose trials do not all succeed is
-    recorded as needing teleoperation, with the reason, and gets no F*.
+    Runs the protocol's trials (default 3) and takes the median trial force rounded up to 0.25 N (the paper's
+    label, kept as f_star_protocol_n). Then it verifies the label with fixed-force lifts: it lifts one 0.25 N level
+    lower while that holds, and confirms the label itself holds (stepping up if it does not), so that F* is the
+    smallest level that held with the level below it slipping; each lift's log is kept as evidence. The session
+    (trial and verification logs, pre-grasp images, forces) goes into the pool. An object whose trials do not all
+    succeed, or whose label cannot be verified, is recorded as needing teleoperation, with the reason, and gets no
+    F*.
     """
     obj = lookup_object(catalog, object_id)
     rig_spec = resolve_rig_spec(rig)
     params = protocol_params(protocol, rig_spec, force_limit_n)
     if trials is not None:
         params = params.with_overrides(trials=trials)
+    if verify is not None:
+        params = params.with_overrides(verify=verify)
     experience_pool = Pool(pool)
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
@@ -128,6 +148,7 @@ def run(
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,
                     on_step=display.step, on_trial_start=display.trial_started, on_trial_end=display.trial_ended,
+                    on_verification_lift=display.lift_started,
                 )
     if json_output:
         print_json(_campaign_json(result))
@@ -138,7 +159,7 @@ def run(
         return EXIT_OK
     if not json_output:
         _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}", markup=False)
-    if result.trials and result.trials[-1].status == Outcome.DEVICE_FAULT.value:
+    if result.device_fault:
         return EXIT_DEVICE_FAULT
     if not json_output:  # in a terminal, offer to measure it by hand there and then
         return offer_teleop(

@@ -12,11 +12,14 @@ from rich.text import Text
 
 from forcepool.collector.campaign import CampaignResult, TrialSummary
 from forcepool.collector.protocol import Observation, TrialMachine
+from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 
 
 @dataclass
 class _Live:
     trial: int = 0
+    lift: int = 0
+    target_force_n: float = 0.0
     state: str = "-"
     grasp_force_n: float = 0.0
     height_mm: float = 0.0
@@ -52,6 +55,12 @@ class CampaignDisplay:
         """A trial begins."""
         self._now = _Live(trial=index)
 
+    def lift_started(self, index: int, target_force_n: float) -> None:
+        """A verification lift begins."""
+        self._now = _Live(lift=index, target_force_n=target_force_n)
+        if self._live is None:
+            self.console.print(f"verification lift {index} at {target_force_n:.2f} N")
+
     def step(self, obs: Observation, machine: TrialMachine) -> None:
         """The latest observation of the running trial."""
         now = self._now
@@ -74,9 +83,11 @@ class CampaignDisplay:
     def __rich__(self) -> Group:
         now = self._now
         lift = max(0.0, min(1.0, now.height_mm / self.lift_height_mm))
+        what = f"verification lift {now.lift} at {now.target_force_n:.2f} N" if now.lift else \
+            f"trial {now.trial}/{self.trials}"
         head = Text.assemble(
             (f"{self.object_id}", "bold"),
-            f"  trial {now.trial}/{self.trials}  state ",
+            f"  {what}  state ",
             (f"{now.state:<11}", "cyan"),
             f"  grasp force {now.grasp_force_n:6.3f} N  slips {now.slip_events}",
         )
@@ -88,6 +99,7 @@ class CampaignDisplay:
 def summary_table(result: CampaignResult) -> Table:
     """The campaign's trials as a table, with F* or the failure in its caption."""
     table = Table(title=f"{result.object_id}: {result.status}")
+    verification = result.verification
     for column in ("trial", "status", "force (N)", "slips", "tightenings", "protocol time (s)"):
         table.add_column(column, justify="right" if column != "status" else "left")
     for t in result.trials:
@@ -99,8 +111,20 @@ def summary_table(result: CampaignResult) -> Table:
             str(t.tightenings),
             f"{t.protocol_time_s:.1f}",
         )
-    if result.f_star_n is not None:
-        table.caption = f"F* = {result.f_star_n:.2f} N (median of {len(result.trial_forces_n)} trials, rounded up)"
+    for lift in verification.lifts if verification is not None else []:
+        role = {HELD_AT_F_STAR: " (F*)", FAILED_BELOW_F_STAR: " (below)"}.get(lift.evidence or "", "")
+        table.add_row(
+            f"verify {lift.index}{role}", f"{lift.outcome} at {lift.target_force_n:.2f} N",
+            f"{lift.hold_force_n:.3f}" if lift.hold_force_n is not None else "-",
+            str(lift.slip_events), "0", f"{lift.protocol_time_s:.1f}",
+        )
+    if result.f_star_n is not None and verification is not None and verification.verified:
+        table.caption = (f"F* = {result.f_star_n:.2f} N, verified: {verification.reason} (the protocol's rounded "
+                         f"median: {result.f_star_protocol_n:.2f} N)")
+    elif result.f_star_n is not None:
+        trials = len(result.trial_forces_n)
+        table.caption = (f"F* = {result.f_star_n:.2f} N (median of {trials} trial{'' if trials == 1 else 's'}, "
+                         "rounded up; not verified)")
     else:
         table.caption = f"no F*: {result.failure_reason}"
     return table

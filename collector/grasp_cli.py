@@ -26,7 +26,8 @@ from forcepool.collector.cli_options import (
 )
 from forcepool.collector.cli_support import EXIT_DEVICE_FAULT, err_console, exits_cleanly, out_console
 from forcepool.collector.display import CampaignDisplay
-from forcepool.collector.grasp_check import GraspCheck, GraspOutcome, Judgement, reference_f_star, run_grasp_check
+from forcepool.collector.fixed_force_lift import LiftOutcome
+from forcepool.collector.grasp_check import GraspCheck, Judgement, reference_f_star, run_grasp_check
 from forcepool.datasets.pool import Pool
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
 from forcepool.protocols.errors import ConfigurationError
@@ -50,7 +51,7 @@ def grasp_exit_code(check: GraspCheck) -> int:
     judgement = check.judgement.judgement
     if judgement is not None:
         return JUDGEMENT_EXIT_CODES[judgement]
-    if check.result.outcome is GraspOutcome.DEVICE_FAULT:
+    if check.result.outcome is LiftOutcome.DEVICE_FAULT:
         return EXIT_DEVICE_FAULT
     return EXIT_NOT_JUDGED
 

@@ -12,7 +12,8 @@ from typing import Any
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.protocols.errors import ConfigurationError
 
-PROTOCOL_VERSION = "1"
+# 2: the close settles at the start force (force-holding), and labels are verified by fixed-force lifts.
+PROTOCOL_VERSION = "2"
 
 
 def _default_timeouts_s() -> dict[str, float]:
@@ -28,6 +29,25 @@ def _default_timeouts_s() -> dict[str, float]:
         "lowering": 30.0,
         "releasing": 10.0,
     }
+
+
+@dataclass(frozen=True)
+class ForceHoldSettings:
+    """The knobs of the force-holding controller. Forces in N, speeds in mm/s, times in s.
+
+    The commanded gap moves at ``gain_mm_per_n_s`` mm/s per newton of force error, at most ``max_speed_mm_s``;
+    below ``contact_force_n`` (no contact yet) it closes at ``search_speed_mm_s``. The force has settled once every
+    sample of the last ``settle_s`` lay within ``sample_tolerance_n`` of the target and their mean within
+    ``mean_tolerance_n``.
+    """
+
+    gain_mm_per_n_s: float
+    max_speed_mm_s: float
+    search_speed_mm_s: float
+    contact_force_n: float
+    sample_tolerance_n: float
+    mean_tolerance_n: float
+    settle_s: float
 
 
 @dataclass(frozen=True)
@@ -72,6 +92,24 @@ class ProtocolParams:
     gap_tolerance_mm: float = 1.0
     height_tolerance_mm: float = 0.5
     zero_duration_s: float = 0.1
+
+    # The force-holding controller (forcepool.collector.grip.ForceHold) that settles the close at the start force
+    # and holds a fixed-force lift at its target: the gap moves at hold_gain_mm_per_n_s per newton of force error,
+    # at most hold_max_speed_mm_s, and the force has settled once every sample of the last hold_settle_s lay within
+    # hold_sample_tolerance_n of the target and their mean within hold_mean_tolerance_n.
+    hold_gain_mm_per_n_s: float = 20.0
+    hold_max_speed_mm_s: float = 20.0
+    hold_settle_s: float = 0.3
+    hold_sample_tolerance_n: float = 0.06
+    hold_mean_tolerance_n: float = 0.005
+
+    # Verification: after the trials, fixed-force lifts confirm that the label held and the level below it did not
+    # (see forcepool.collector.verification). Each lift holds verify_hold_s at the top. A fixed-force lift ramps its
+    # speed up over lift_ramp_s, so that the object's inertia does not add to its weight as the lift starts (1 % of
+    # g at a 100 mm/s^2 start would make a level 1 % above the need slip).
+    verify: bool = True
+    verify_hold_s: float = 1.0
+    lift_ramp_s: float = 1.0
     timeouts_s: dict[str, float] = field(default_factory=_default_timeouts_s)
 
     def __post_init__(self) -> None:
@@ -80,6 +118,8 @@ class ProtocolParams:
             "force_limit_n", "approach_speed_mm_s", "close_speed_mm_s", "contact_force_n", "contact_search_mm",
             "lower_speed_mm_s",
             "gap_tolerance_mm", "height_tolerance_mm",
+            "hold_gain_mm_per_n_s", "hold_max_speed_mm_s", "hold_settle_s", "hold_sample_tolerance_n",
+            "hold_mean_tolerance_n", "verify_hold_s",
         )
         for name in positive:
             value = getattr(self, name)
@@ -88,7 +128,7 @@ class ProtocolParams:
         non_negative = (
             "approach_margin_mm", "force_confirm_s", "contact_search_mm",
             "slip_refractory_s", "settle_time_s", "drop_force_fraction", "drop_confirm_s", "force_limit_margin_n",
-            "zero_duration_s", "min_clear_lift_mm", "max_extra_lift_mm",
+            "zero_duration_s", "min_clear_lift_mm", "max_extra_lift_mm", "lift_ramp_s",
         )
         for name in non_negative:
             value = getattr(self, name)
@@ -96,6 +136,8 @@ class ProtocolParams:
                 raise ConfigurationError(f"protocol parameter {name} must be a number >= 0, got {value!r}")
         if not isinstance(self.trials, int) or isinstance(self.trials, bool) or self.trials < 1:
             raise ConfigurationError(f"protocol parameter trials must be a whole number >= 1, got {self.trials!r}")
+        if not isinstance(self.verify, bool):
+            raise ConfigurationError(f"protocol parameter verify must be true or false, got {self.verify!r}")
         if self.aggregate not in ("median", "mean", "max"):
             raise ConfigurationError(
                 f"protocol parameter aggregate must be median, mean or max, got {self.aggregate!r}"
@@ -119,6 +161,24 @@ class ProtocolParams:
         if state == "lifting":
             return 2.0 * (self.lift_height_mm + self.max_extra_lift_mm) / self.lift_speed_mm_s + 10.0
         return {**_default_timeouts_s(), **self.timeouts_s}.get(state, math.inf)
+
+    @property
+    def max_target_force_n(self) -> float:
+        """The highest force a fixed-force lift may hold: the force limit less its margin (the gripper caps the
+        force at the limit, so a target there could never settle)."""
+        return round(self.force_limit_n - self.force_limit_margin_n, 6)
+
+    def force_hold(self, search_speed_mm_s: float, max_speed_mm_s: float | None = None) -> ForceHoldSettings:
+        """The force-holding controller's settings, closing at search_speed_mm_s before contact."""
+        return ForceHoldSettings(
+            gain_mm_per_n_s=self.hold_gain_mm_per_n_s,
+            max_speed_mm_s=self.hold_max_speed_mm_s if max_speed_mm_s is None else max_speed_mm_s,
+            search_speed_mm_s=search_speed_mm_s,
+            contact_force_n=self.contact_force_n,
+            sample_tolerance_n=self.hold_sample_tolerance_n,
+            mean_tolerance_n=self.hold_mean_tolerance_n,
+            settle_s=self.hold_settle_s,
+        )
 
     def with_overrides(self, **overrides: Any) -> "ProtocolParams":
         """A copy with some parameters changed; unknown names are a ConfigurationError."""

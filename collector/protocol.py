@@ -17,10 +17,10 @@ timeouts, the common states and the exit); :class:`TrialMachine` is the trial on
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Union
 
+from forcepool.collector.grip import ForceHold, GripWatch
 from forcepool.collector.params import ProtocolParams
 
 
@@ -139,7 +139,8 @@ class ProtocolMachine:
     (opening, zeroing, capturing, lowering, releasing), the commands sent on entering them, and the exit after a
     failure. A subclass names its ``states`` (an enum with at least OPENING, ZEROING, CAPTURING, APPROACHING,
     LOWERING, RELEASING and DONE) and ``outcomes`` (with DEVICE_FAULT, ABORTED and TIMEOUT), gives ``_handlers``
-    for its states, and builds its result in :meth:`_finish`.
+    for its states, and builds its result in :meth:`_finish`. With capture_image False the machine goes from
+    zeroing straight to approaching (a verification lift needs no new pre-grasp image).
     """
 
     states: ClassVar[Any]
@@ -154,8 +155,10 @@ class ProtocolMachine:
         open_gap_mm: float,
         min_gap_mm: float,
         object_width_mm: float | None = None,
+        capture_image: bool = True,
     ) -> None:
         self.params = params
+        self.capture_image = capture_image
         self.open_gap_mm = open_gap_mm
         self.min_gap_mm = min_gap_mm
         self.object_width_mm = object_width_mm
@@ -246,7 +249,7 @@ class ProtocolMachine:
 
     def _zeroing(self, obs: Observation, dt_s: float) -> None:
         if obs.t_s - self._t_state_s >= self.params.zero_duration_s:
-            self._enter(self.states.CAPTURING, obs)
+            self._enter(self.states.CAPTURING if self.capture_image else self.states.APPROACHING, obs)
 
     def _capturing(self, obs: Observation, dt_s: float) -> None:
         # The capture command went out on entry; the runner executes it before the next observation.
@@ -329,17 +332,17 @@ class TrialMachine(ProtocolMachine):
     ) -> None:
         super().__init__(params, open_gap_mm=open_gap_mm, min_gap_mm=min_gap_mm, object_width_mm=object_width_mm)
         self._force_n: float | None = None
-        self._slip_events = 0
         self._tightenings = 0
-        self._last_slip_event_s = -math.inf
         self._height_at_last_slip_mm = 0.0
         self._lift_extended = False
         self._start_force_n: float | None = None
         self._peak_force_n = 0.0
-        self._low_force_since_s: float | None = None
         self._above_since_s: float | None = None
-        self._over_limit_since_s: float | None = None
         self._settle_samples: list[tuple[float, float]] = []
+        self._watch = GripWatch(params)
+        # The close settles at the start force; it never opens faster than it closes.
+        self._hold = ForceHold(params.force_hold(params.close_speed_mm_s, params.close_speed_mm_s),
+                               params.force_limit_n, open_gap_mm, min_gap_mm)
 
     # -- public ---------------------------------------------------------------------------------------------------
 
@@ -351,7 +354,7 @@ class TrialMachine(ProtocolMachine):
     @property
     def slip_events(self) -> int:
         """Slip events counted so far."""
-        return self._slip_events
+        return self._watch.slip_events
 
     def abandon(self, obs: Observation, reason: str) -> None:
         """End the trial at once, wherever it is, after the caller stopped the devices itself (an emergency stop).
@@ -371,7 +374,9 @@ class TrialMachine(ProtocolMachine):
 
     def _on_enter(self, state: State) -> None:
         self._above_since_s = None
-        if state is State.LIFTING:
+        if state is State.CLOSING:
+            self._hold.set_target(self.params.start_force_n, self._t_state_s)
+        elif state is State.LIFTING:
             self._pending.append(MoveArm(self.params.lift_height_mm, self.params.lift_speed_mm_s))
 
     # -- states ---------------------------------------------------------------------------------------------------
@@ -389,9 +394,13 @@ class TrialMachine(ProtocolMachine):
 
     def _closing(self, obs: Observation, dt_s: float) -> None:
         force_n = obs.grasp_force_n
-        if self._confirmed(obs, self.params.start_force_n):
-            self._start_force_n = force_n
-            self._event(obs, "start_force", f"start force reached: {force_n:.3f} N", force_n=force_n, gap_mm=obs.gap_mm)
+        hold = self._hold
+        if hold.settled:
+            self._start_force_n = hold.settled_force_n
+            self._event(
+                obs, "start_force", f"start force reached: {self._start_force_n:.3f} N (mean of the last "
+                f"{self.params.hold_settle_s:g} s)", force_n=self._start_force_n, gap_mm=obs.gap_mm,
+            )
             self._enter(State.LIFTING, obs)
             return
         at_minimum = self._gap_command_mm <= self.min_gap_mm
@@ -412,8 +421,9 @@ class TrialMachine(ProtocolMachine):
                 obs,
             )
             return
-        if not at_minimum:
-            self._command_gap(max(self.min_gap_mm, self._gap_command_mm - self.params.close_speed_mm_s * dt_s))
+        gap_mm = hold.next_gap_mm(obs, dt_s, self._gap_command_mm)
+        if gap_mm != self._gap_command_mm:
+            self._command_gap(gap_mm)
 
     def _lifting(self, obs: Observation, dt_s: float) -> None:
         if self._check_grip(obs):
@@ -444,7 +454,7 @@ class TrialMachine(ProtocolMachine):
     def _settling(self, obs: Observation, dt_s: float) -> None:
         if self._check_grip(obs):
             return
-        window_start_s = max(self._t_state_s, self._last_slip_event_s)
+        window_start_s = max(self._t_state_s, self._watch.last_slip_event_s)
         self._settle_samples = [(t, f) for t, f in self._settle_samples if t >= window_start_s]
         self._settle_samples.append((obs.t_s, obs.grasp_force_n))
         if obs.t_s - window_start_s >= self.params.settle_time_s:
@@ -452,7 +462,7 @@ class TrialMachine(ProtocolMachine):
             self._force_n = sum(forces) / len(forces)
             self._outcome = Outcome.MEASURED
             self._event(
-                obs, "outcome", f"trial force {self._force_n:.3f} N after {self._slip_events} slip events",
+                obs, "outcome", f"trial force {self._force_n:.3f} N after {self._watch.slip_events} slip events",
                 outcome=Outcome.MEASURED.value, force_n=self._force_n,
             )
             self._enter(State.LOWERING, obs)
@@ -475,28 +485,16 @@ class TrialMachine(ProtocolMachine):
         """Answer slips with tightenings and detect a lost grip or the force limit. True when the trial failed."""
         p = self.params
         force_n = obs.grasp_force_n
-        # Over the limit for force_confirm_s, not one sample: contact forces ring for a few milliseconds when a
-        # heavy object stops slipping, while the actuator's force ceiling holds the squeeze itself below the limit.
-        if force_n <= p.force_limit_n:
-            self._over_limit_since_s = None
-        elif self._over_limit_since_s is None:
-            self._over_limit_since_s = obs.t_s
-        if self._over_limit_since_s is not None and obs.t_s - self._over_limit_since_s >= p.force_confirm_s:
+        watch = self._watch
+        if watch.over_limit(obs):
             self._fail(Outcome.FORCE_LIMIT, f"grasp force {force_n:.2f} N exceeds the limit {p.force_limit_n} N", obs)
             return True
-        if force_n < p.drop_force_fraction * p.start_force_n:
-            if self._low_force_since_s is None:
-                self._low_force_since_s = obs.t_s
-            if obs.t_s - self._low_force_since_s >= p.drop_confirm_s:
-                self._fail(Outcome.DROPPED, f"grasp force lost ({force_n:.3f} N) at {obs.height_mm:.1f} mm", obs)
-                return True
-        else:
-            self._low_force_since_s = None
-        if obs.slip and obs.t_s - self._last_slip_event_s >= p.slip_refractory_s:
-            self._slip_events += 1
-            self._last_slip_event_s = obs.t_s
+        if watch.dropped(obs, p.start_force_n):
+            self._fail(Outcome.DROPPED, f"grasp force lost ({force_n:.3f} N) at {obs.height_mm:.1f} mm", obs)
+            return True
+        if watch.new_slip(obs):
             self._height_at_last_slip_mm = obs.height_mm
-            self._event(obs, "slip", f"slip {self._slip_events} at {force_n:.3f} N", force_n=force_n)
+            self._event(obs, "slip", f"slip {watch.slip_events} at {force_n:.3f} N", force_n=force_n)
             if force_n + p.force_limit_margin_n > p.force_limit_n:
                 self._fail(
                     Outcome.FORCE_LIMIT,
@@ -536,7 +534,7 @@ class TrialMachine(ProtocolMachine):
         self._result = TrialResult(
             outcome=outcome,
             force_n=self._force_n if outcome is Outcome.MEASURED else None,
-            slip_events=self._slip_events,
+            slip_events=self._watch.slip_events,
             tightenings=self._tightenings,
             protocol_time_s=obs.t_s - (self._t_start_s or 0.0),
             reason=reason,

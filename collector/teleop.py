@@ -9,7 +9,8 @@ lift at F* - 0.25 N that did not hold (it slipped or dropped), unless F* is the 
 Like :class:`forcepool.collector.protocol.TrialMachine`, :class:`TeleopMachine` does no I/O, never sleeps and never
 calls a device: :meth:`TeleopMachine.command` takes one operator command, :meth:`TeleopMachine.step` takes the
 latest :class:`Observation` and returns the :class:`Command` objects to send. The force only changes between lifts:
-during a lift the gap is frozen, so a lift tests one force. The force limit holds throughout: a target within
+during a lift it is held at the target (the same controller and grip watch as every fixed-force lift, see
+forcepool.collector.grip), so a lift tests one force. The force limit holds throughout: a target within
 ``force_limit_margin_n`` of it is refused (the gripper caps the force at the limit, so it could never settle there);
 a manual close moves at most ``max_close_step_mm`` at a time, ends (the gap commanded to where the fingers are) once
 the grasp force reaches the limit less the margin, and is refused from there; and a grasp force above the limit
@@ -35,7 +36,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-from forcepool.collector.params import ProtocolParams
+from forcepool.collector.grip import ForceHold, GripWatch
+from forcepool.collector.params import ForceHoldSettings, ProtocolParams
 from forcepool.collector.protocol import (
     CaptureImage,
     Command,
@@ -160,6 +162,19 @@ class TeleopParams:
     def as_record(self) -> dict[str, float]:
         """The parameters as plain data for the session record."""
         return dataclasses.asdict(self)
+
+    def force_hold(self, params: ProtocolParams) -> ForceHoldSettings:
+        """The force-holding controller's settings: teleop's gains and tolerances, the protocol's contact force and
+        mean tolerance."""
+        return ForceHoldSettings(
+            gain_mm_per_n_s=self.force_gain_mm_per_n_s,
+            max_speed_mm_s=self.max_hold_speed_mm_s,
+            search_speed_mm_s=self.search_speed_mm_s,
+            contact_force_n=params.contact_force_n,
+            sample_tolerance_n=self.force_tolerance_n,
+            mean_tolerance_n=params.hold_mean_tolerance_n,
+            settle_s=self.settle_s,
+        )
 
 
 class LiftStatus(str, enum.Enum):
@@ -314,20 +329,6 @@ class Feedback:
     message: str
 
 
-@dataclass
-class _Timer:
-    since_s: float | None = None
-
-    def hold(self, condition: bool, t_s: float) -> float:
-        """How long condition has been true, up to t_s (0 when it is false now)."""
-        if not condition:
-            self.since_s = None
-            return 0.0
-        if self.since_s is None:
-            self.since_s = t_s
-        return t_s - self.since_s
-
-
 class TeleopMachine:
     """The teleoperation state machine (see the module docstring for the commands).
 
@@ -360,24 +361,19 @@ class TeleopMachine:
         self.accepted: Evidence | None = None
         self.end_reason: str | None = None
         self.fault: str | None = None
-        self.target_force_n: float | None = None
         self._gap_command_mm = open_gap_mm
         self._pending: list[Command] = []
         self._finished: list[LiftResult] = []
         self._start_stage = 0
         self._t_stage_s = 0.0
         self._t_prev_s: float | None = None
-        self._settled = _Timer()
-        self._settle_window: list[float] = []
-        self._target_since_s = 0.0
+        self._hold = ForceHold(teleop.force_hold(params), params.force_limit_n, open_gap_mm, min_gap_mm)
+        self._watch = GripWatch(params)
         self._settle_reported = False
         self._lift_requested_s: float | None = None
         self._lift: LiftResult | None = None
         self._t_top_s: float | None = None
         self._hold_forces: list[float] = []
-        self._last_slip_event_s = -math.inf
-        self._low_force = _Timer()
-        self._over_limit = _Timer()
         self._wait_until_s: float | None = None
         self._gap_ref_mm: float | None = None
         self._gap_ref_s = 0.0
@@ -411,6 +407,11 @@ class TeleopMachine:
         return self.max_target_n
 
     @property
+    def target_force_n(self) -> float | None:
+        """The grasp force held now (None under manual gap control)."""
+        return self._hold.target_force_n
+
+    @property
     def mode(self) -> str:
         """"force" while holding a target force, "gap" under manual open/close."""
         return "force" if self.target_force_n is not None else "gap"
@@ -423,7 +424,7 @@ class TeleopMachine:
     @property
     def settled(self) -> bool:
         """Whether the grasp force has settled at the target."""
-        return self._settled_for_s() >= self.teleop.settle_s
+        return self._hold.settled
 
     @property
     def current_lift(self) -> LiftResult | None:
@@ -609,10 +610,7 @@ class TeleopMachine:
                 f"margin {p.force_limit_margin_n:g} N (the gripper caps the force at the limit, so it could not "
                 "settle there), refused",
             )
-        self.target_force_n = target_n
-        self._settled.since_s = None
-        self._settle_window = []
-        self._target_since_s = t_s
+        self._hold.set_target(target_n, t_s)
         self._settle_reported = False
         return Feedback(True, f"holding the grasp force at {target_n:.2f} N")
 
@@ -668,18 +666,12 @@ class TeleopMachine:
         target_n = self.target_force_n
         if target_n is None:
             return
-        self._hold_force(obs, dt_s, target_n)
-        within = abs(obs.grasp_force_n - target_n) <= self.teleop.force_tolerance_n
-        settled_for_s = self._settled.hold(within, obs.t_s)
-        if within:
-            self._settle_window.append(obs.grasp_force_n)
-        else:
-            self._settle_window = []
-        if settled_for_s >= self.teleop.settle_s and not self._settle_reported:
+        self._hold_gap(obs, dt_s)
+        if self.settled and not self._settle_reported:
             self._settle_reported = True
             self.messages.append(f"grasp force settled at {target_n:.2f} N")
         timeout_s = self.teleop.settle_timeout_s
-        if not self.settled and not self._settle_reported and obs.t_s - self._target_since_s > timeout_s:
+        if not self.settled and not self._settle_reported and self._hold.waited_s(obs.t_s) > timeout_s:
             self._settle_reported = True
             self.messages.append(
                 f"the grasp force did not settle at {target_n:.2f} N within {timeout_s:g} s "
@@ -693,36 +685,24 @@ class TeleopMachine:
                 f"lift cancelled: the grasp force did not settle at {target_n:.2f} N within {timeout_s:g} s of the "
                 f"lift (it is {obs.grasp_force_n:.2f} N)"
             )
-        if self._lift_requested_s is not None and settled_for_s >= self.teleop.settle_s:
+        if self._lift_requested_s is not None and self.settled:
             self._start_lift(obs, target_n)
 
-    def _hold_force(self, obs: Observation, dt_s: float, target_n: float) -> None:
-        """The force-holding controller: move the commanded gap until the grasp force is at the target."""
-        t = self.teleop
-        force_n = obs.grasp_force_n
-        if force_n < self.params.contact_force_n:
-            speed_mm_s = t.search_speed_mm_s
-        else:
-            speed_mm_s = max(-t.max_hold_speed_mm_s, min(t.max_hold_speed_mm_s, t.force_gain_mm_per_n_s * (
-                target_n - force_n)))
-        if force_n > self.params.force_limit_n:
-            speed_mm_s = min(speed_mm_s, -t.search_speed_mm_s)
-        gap_mm = min(self.open_gap_mm, max(self.min_gap_mm, self._gap_command_mm - speed_mm_s * dt_s))
+    def _hold_gap(self, obs: Observation, dt_s: float) -> None:
+        """Hold the target force (forcepool.collector.grip.ForceHold): in READY and through a lift."""
+        gap_mm = self._hold.next_gap_mm(obs, dt_s, self._gap_command_mm)
         if gap_mm != self._gap_command_mm:
-            self._gap_command_mm = gap_mm
-            self._pending.append(SetGap(gap_mm))
+            self._command_gap(gap_mm)
 
     def _start_lift(self, obs: Observation, target_n: float) -> None:
-        window = self._settle_window
-        start_force_n = sum(window) / len(window) if window else obs.grasp_force_n
+        start_force_n = self._hold.settled_force_n
         lift = LiftResult(len(self.lifts) + 1, target_n, start_force_n, obs.t_s, peak_force_n=obs.grasp_force_n)
         self.lifts.append(lift)
         self._lift = lift
         self._lift_requested_s = None
         self._hold_forces = []
         self._t_top_s = None
-        self._low_force.since_s = None
-        self._last_slip_event_s = -math.inf
+        self._watch.new_lift()
         self._event(
             obs.t_s, "lift", f"lift {lift.index} at {target_n:.2f} N (grasp force {start_force_n:.3f} N)",
             lift=lift.index, target_force_n=target_n, force_n=start_force_n,
@@ -732,6 +712,7 @@ class TeleopMachine:
         self._enter(Phase.LIFTING, obs.t_s)
 
     def _lifting(self, obs: Observation, dt_s: float) -> None:
+        self._hold_gap(obs, dt_s)
         if self._watch_grip(obs):
             return
         if obs.height_mm >= self.params.lift_height_mm - self.params.height_tolerance_mm:
@@ -747,6 +728,7 @@ class TeleopMachine:
         if lift is None:
             return
         if lift.status is None:
+            self._hold_gap(obs, dt_s)
             if self._watch_grip(obs):
                 return
             self._hold_forces.append(obs.grasp_force_n)
@@ -755,6 +737,7 @@ class TeleopMachine:
                 self._judge(obs, LiftStatus.HELD, f"held {self.teleop.hold_s:g} s at the top without slip")
         elif lift.status is LiftStatus.HELD:
             # Still up after the hold: a slip now means it did not hold after all.
+            self._hold_gap(obs, dt_s)
             self._watch_grip(obs)
 
     def _lowering(self, obs: Observation, dt_s: float) -> None:
@@ -774,10 +757,8 @@ class TeleopMachine:
             if self._quitting:
                 self._enter(Phase.RELEASING, obs.t_s)
             else:
-                # Hold the target again from here: the force may have changed while the object hung in the grasp.
-                self._settled.since_s = None
-                self._settle_window = []
-                self._target_since_s = obs.t_s
+                # Settle at the target again from here: the force may have changed while the object hung.
+                self._hold.restart_settling(obs.t_s)
                 self._settle_reported = False
                 self._enter(Phase.READY, obs.t_s)
         elif obs.t_s - self._t_phase_s > self.params.timeout_s("lowering"):
@@ -797,18 +778,15 @@ class TeleopMachine:
 
     def _watch_grip(self, obs: Observation) -> bool:
         """Judge the lift as slipped on a slip, or dropped when the grasp force is lost; True when it was judged."""
-        p = self.params
         lift = self._lift
         assert lift is not None
-        lost = obs.grasp_force_n < p.drop_force_fraction * lift.target_force_n
-        if self._low_force.hold(lost, obs.t_s) >= p.drop_confirm_s and lost:
+        if self._watch.dropped(obs, lift.target_force_n):
             self._pending.append(StopArm())
             self._judge(obs, LiftStatus.DROPPED, f"grasp force lost ({obs.grasp_force_n:.3f} N) at "
                         f"{obs.height_mm:.1f} mm")
             self._enter(Phase.TOP, obs.t_s)
             return True
-        if obs.slip and obs.t_s - self._last_slip_event_s >= p.slip_refractory_s:
-            self._last_slip_event_s = obs.t_s
+        if self._watch.new_slip(obs):
             lift.slip_events += 1
             self._event(obs.t_s, "slip", f"slip at {obs.grasp_force_n:.3f} N, {obs.height_mm:.1f} mm",
                         force_n=obs.grasp_force_n, height_mm=obs.height_mm, lift=lift.index)
@@ -850,9 +828,8 @@ class TeleopMachine:
 
     def _check_force_limit(self, obs: Observation) -> None:
         p = self.params
-        over = obs.grasp_force_n > p.force_limit_n
-        if self._over_limit.hold(over, obs.t_s) >= p.force_confirm_s and over:
-            self._over_limit.since_s = None
+        if self._watch.over_limit(obs):
+            self._watch.reset_limit()
             self._event(obs.t_s, "force_limit", f"grasp force {obs.grasp_force_n:.2f} N above the limit",
                         force_n=obs.grasp_force_n)
             self.messages.append(
@@ -894,14 +871,7 @@ class TeleopMachine:
             self._gap_moving = False
 
     def _release_force_hold(self) -> None:
-        if self.target_force_n is not None:
-            self.target_force_n = None
-            self._settled.since_s = None
-
-    def _settled_for_s(self) -> float:
-        if self._settled.since_s is None or self._obs is None:
-            return 0.0
-        return self._obs.t_s - self._settled.since_s
+        self._hold.set_target(None, self._obs.t_s if self._obs else 0.0)
 
     def _command_gap(self, gap_mm: float) -> None:
         self._gap_command_mm = gap_mm

@@ -5,6 +5,7 @@ Layout of a pool rooted at ``<root>``::
     <root>/objects/<object_id>/sessions/<session_id>/session.json
                                                     images/trial-<n>.png
                                                     logs/trial-<n>.mcap
+                                                    logs/verify-<n>.mcap   verification lifts
     <root>/descriptions/<batch_id>.json             object descriptions, append-only (see descriptions.py)
     <root>/.staging/<session_id>/                   a session being written (never listed)
 
@@ -334,14 +335,14 @@ class SessionBuilder:
             logger.warning("session %s of %r ended without commit(); its files stay in %s", self.session_id,
                            self.object_id, self.staging_dir)
 
-    def _trial_file(self, folder: str, trial_index: int, suffix: str) -> Path:
+    def _trial_file(self, folder: str, trial_index: int, suffix: str, prefix: str = "trial") -> Path:
         if isinstance(trial_index, bool) or not isinstance(trial_index, int) or trial_index < 0:
             raise PoolError(f"trial index must be a non-negative int, got {trial_index!r}")
         if self._committed is not None:
             raise PoolError(f"session {self.session_id} is already committed")
         directory = self.staging_dir / folder
         directory.mkdir(exist_ok=True)
-        return directory / f"trial-{trial_index}{suffix}"
+        return directory / f"{prefix}-{trial_index}{suffix}"
 
     def image_path(self, trial_index: int) -> Path:
         """Where to write trial trial_index's pre-grasp PNG (inside staging; the folder exists)."""
@@ -350,6 +351,10 @@ class SessionBuilder:
     def log_path(self, trial_index: int) -> Path:
         """Where to write trial trial_index's MCAP log (inside staging; the folder exists)."""
         return self._trial_file("logs", trial_index, ".mcap")
+
+    def verification_log_path(self, lift_index: int) -> Path:
+        """Where to write verification lift lift_index's MCAP log (inside staging; the folder exists)."""
+        return self._trial_file("logs", lift_index, ".mcap", prefix="verify")
 
     def _relative(self, where: str, key: str, value: str) -> str:
         path = Path(value)
@@ -401,6 +406,15 @@ class SessionBuilder:
                 trial["image"] = self._relative(trial_where, "image", trial["image"])
         if out.get("image") is not None:
             out["image"] = self._relative(where, "image", out["image"])
+        verification = out.get("verification")
+        if isinstance(verification, Mapping):
+            out["verification"] = verification = dict(verification)
+            lifts = verification.get("lifts")
+            if not isinstance(lifts, list):
+                raise PoolError(f"{where}: verification.lifts must be a list")
+            verification["lifts"] = [dict(lift) for lift in lifts]
+            for position, lift in enumerate(verification["lifts"]):
+                lift["log"] = self._relative(f"{where}: verification.lifts[{position}]", "log", str(lift.get("log")))
         try:
             text = json.dumps(out, indent=2, allow_nan=False, default=json_default)
         except (TypeError, ValueError) as exc:

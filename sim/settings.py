@@ -25,10 +25,10 @@ class SimSettings:
 
     # Physics.
     time_step_s: float = 1.0 / 500.0
-    solver_iterations: int = 20
+    solver_iterations: int = 50
     # Bullet stops iterating once the constraint residual is below this. 1e-6 saves about 10 us a step over
     # Bullet's default of 1e-7 and keeps every physics test; 1e-5 already lets light objects creep at 1.1 x m g / mu.
-    solver_residual_threshold: float = 1e-6
+    solver_residual_threshold: float = 1e-8
     gravity_m_s2: float = 9.81
 
     # Compliant finger pads.

@@ -11,13 +11,8 @@ from typing import Any
 import pytest
 
 from forcepool.collector import grasp_check
-from forcepool.collector.grasp_check import (
-    GraspMachine,
-    GraspOutcome,
-    Judgement,
-    grasp_checks,
-    judge_grasp,
-)
+from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
+from forcepool.collector.grasp_check import Judgement, grasp_checks, judge_grasp
 from forcepool.collector.params import ProtocolParams
 from forcepool.datasets import evaluation
 from forcepool.datasets.catalog import load_catalog
@@ -51,15 +46,15 @@ def _measured(pool: Pool, object_id: str, f_star_n: float) -> None:
 
 
 def test_the_papers_judgement() -> None:
-    held = GraspOutcome.HELD
+    held = LiftOutcome.HELD
     assert judge_grasp(held, 2.0, 1.75).judgement is Judgement.APPROPRIATE
     assert judge_grasp(held, 5.25, 1.75).judgement is Judgement.APPROPRIATE  # exactly 3 x F*
     assert judge_grasp(held, 5.5, 1.75).judgement is Judgement.OVERESTIMATE  # > 3 x F*
     assert judge_grasp(held, 10.0, 5.0).judgement is Judgement.OVERESTIMATE  # > F* + 4 N, < 3 x F*
     assert judge_grasp(held, 9.0, 5.0).judgement is Judgement.APPROPRIATE
-    for outcome in (GraspOutcome.NOT_LIFTED, GraspOutcome.DROPPED, GraspOutcome.SLIPPED_OUT):
+    for outcome in (LiftOutcome.NOT_LIFTED, LiftOutcome.DROPPED, LiftOutcome.SLIPPED_OUT):
         assert judge_grasp(outcome, 1.0, 1.75).judgement is Judgement.INSUFFICIENT
-    for outcome in (GraspOutcome.NO_CONTACT, GraspOutcome.DEVICE_FAULT, GraspOutcome.TIMEOUT):
+    for outcome in (LiftOutcome.NO_CONTACT, LiftOutcome.DEVICE_FAULT, LiftOutcome.TIMEOUT):
         assert judge_grasp(outcome, 1.0, 1.75).judgement is None
     crushed = judge_grasp(held, 4.0, 0.25, sustained_peak_force_n=4.05, crush_force_n=3.0, simulated=True)
     assert crushed.judgement is Judgement.DAMAGED and crushed.paper_judgement is Judgement.OVERESTIMATE
@@ -75,11 +70,11 @@ def test_a_held_grasp_is_judged_by_the_offline_rule_and_never_insufficient() -> 
         for commanded_n in (0.1, f_star_n, 2 * f_star_n, 3 * f_star_n, f_star_n + 4.0, 3 * f_star_n + 1e-6,
                             f_star_n + 4.0 + 1e-6, 9.5):
             offline = evaluation.judge_force(commanded_n, f_star_n)
-            held = judge_grasp(GraspOutcome.HELD, commanded_n, f_star_n).judgement
+            held = judge_grasp(LiftOutcome.HELD, commanded_n, f_star_n).judgement
             expected = Judgement.OVERESTIMATE if offline == evaluation.OVERESTIMATE else Judgement.APPROPRIATE
             assert held is expected, (commanded_n, f_star_n)
-            assert judge_grasp(GraspOutcome.DROPPED, commanded_n, f_star_n).judgement is Judgement.INSUFFICIENT
-    below = judge_grasp(GraspOutcome.HELD, 1.0, 1.75)  # it held below F*: the grasp check trusts the rig
+            assert judge_grasp(LiftOutcome.DROPPED, commanded_n, f_star_n).judgement is Judgement.INSUFFICIENT
+    below = judge_grasp(LiftOutcome.HELD, 1.0, 1.75)  # it held below F*: the grasp check trusts the rig
     assert below.judgement is Judgement.APPROPRIATE and "not above 5.25 N" in below.reason
 
 
@@ -101,23 +96,23 @@ def test_a_check_is_committed_whole_and_never_overwrites_one(tmp_path: Path) -> 
 
 def test_the_grasp_machine_never_tightens_and_a_weak_grasp_is_not_lifted(make_plant, run) -> None:
     plant = make_plant(hold_force_n=2.0)
-    machine = GraspMachine(ProtocolParams(), 1.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=60.0)
+    machine = FixedForceLift(ProtocolParams(), 1.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=60.0)
     run(machine, plant)
-    assert machine.result.outcome is GraspOutcome.NOT_LIFTED
+    assert machine.result.outcome is LiftOutcome.NOT_LIFTED
     assert machine.result.lift_slip_events > 1
     gaps = [c.gap_mm for t, c in plant.commands if type(c).__name__ == "SetGap"]
     closing = gaps[: gaps.index(min(gaps)) + 1]
     assert min(gaps) == pytest.approx(60.0 - 1.0 / 0.125, abs=0.2)  # closed to 1 N and no further
     assert closing == sorted(closing, reverse=True)
     strong = make_plant(hold_force_n=2.0)
-    held = GraspMachine(ProtocolParams(), 3.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=60.0)
+    held = FixedForceLift(ProtocolParams(), 3.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0, object_width_mm=60.0)
     run(held, strong)
-    assert held.result.outcome is GraspOutcome.HELD and held.result.hold_force_n == pytest.approx(3.0, abs=0.05)
+    assert held.result.outcome is LiftOutcome.HELD and held.result.hold_force_n == pytest.approx(3.0, abs=0.05)
 
 
 def test_a_force_above_the_limit_is_refused() -> None:
     with pytest.raises(ValueError, match="above the force limit"):
-        GraspMachine(ProtocolParams(force_limit_n=5.0), 6.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0)
+        FixedForceLift(ProtocolParams(force_limit_n=5.0), 6.0, 1.0, open_gap_mm=104.0, min_gap_mm=0.0)
 
 
 def test_a_force_that_is_not_positive_or_not_below_the_limit_by_its_margin_is_refused_before_the_rig_opens(

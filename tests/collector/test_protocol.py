@@ -81,13 +81,13 @@ def test_trial_force_is_the_first_level_that_holds(hold_force_n: float, make_pla
     assert result.slip_events == max(0, math.ceil(round((hold_force_n - result.start_force_n) / 0.25, 9)))
 
 
-def test_start_force_is_not_overshot(make_plant, run) -> None:
+def test_the_close_settles_at_the_start_force(make_plant, run) -> None:
     for width_known in (True, False):
         plant = make_plant(hold_force_n=0.1)
         machine = machine_for(plant, width_known=width_known)
         run(machine, plant)
         start = machine.result.start_force_n
-        assert 0.25 <= start <= 0.25 + 0.1
+        assert abs(start - 0.25) <= 0.02
 
 
 def test_force_only_increases_from_contact_to_the_end_of_the_hold(make_plant, run) -> None:
