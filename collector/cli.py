@@ -212,12 +212,13 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
         return EXIT_OK
     count = len(table_df)
     table = Table(title=f"{count} object{'' if count == 1 else 's'} measured in {pool}/")
-    for column in ("id", "category", "mass (g)", "F* (N)", "trial forces (N)", "source", "sessions"):
+    for column in ("id", "category", "mass (g)", "F* (N)", "verified", "trial forces (N)", "source", "sessions"):
         table.add_column(column)
     for row in table_df.itertuples(index=False):
         forces = ", ".join(f"{f:.2f}" for f in row.trial_forces_n)
         table.add_row(
-            row.id, row.category, f"{row.mass_g:g}", f"{row.f_star_n:.2f}", forces, row.source, str(row.n_sessions)
+            row.id, row.category, f"{row.mass_g:g}", f"{row.f_star_n:.2f}", "yes" if row.f_star_verified else "no",
+            forces, row.source, str(row.n_sessions)
         )
     _out.print(table)
     return EXIT_OK
@@ -239,6 +240,11 @@ def pool_show(
         return EXIT_OK
     for s in sessions:
         f_star = f"{s.f_star_n:.2f} N" if s.f_star_n is not None else "none"
+        if s.f_star_n is not None:
+            f_star += " (verified)" if s.verified else " (not verified)"
+        protocol_n = s.record.get("f_star_protocol_n")
+        if protocol_n is not None and protocol_n != s.f_star_n:
+            f_star += f", protocol {protocol_n:.2f} N"
         _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
         if s.record.get("failure_reason"):
             _out.print(f"  reason: {s.record['failure_reason']}", markup=False)
@@ -246,6 +252,10 @@ def pool_show(
             force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
             log = t.log_path.relative_to(s.dir)
             _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
+        for lift in (s.record.get("verification") or {}).get("lifts", []):
+            role = f"  ({lift['evidence'].replace('_', ' ')})" if lift.get("evidence") else ""
+            _out.print(f"  verification lift {lift['index']}: {lift['outcome']} at {lift['target_force_n']:.2f} N  "
+                       f"{lift['log']}{role}", markup=False)
         _out.print(f"  in {s.dir}", markup=False)
     return EXIT_OK
 

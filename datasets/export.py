@@ -4,7 +4,7 @@ One row per object with an F* (its latest "measured" session, as :func:`forcepoo
 gives it), with the latest description and the pre-grasp image:
 
 - ``jsonl``: ``pool.jsonl``, one JSON record per object (id, name, category, mass_g, description, image as a path
-  relative to the export, f_star_n, trial_forces_n, source), the images in ``images/``.
+  relative to the export, f_star_n, f_star_verified, trial_forces_n, source), the images in ``images/``.
 - ``imagefolder``: the Hugging Face ImageFolder layout: the images with ``metadata.jsonl`` beside them (its
   ``file_name`` names the image), so that ``datasets.load_dataset("imagefolder", data_dir=DIR)`` loads it with no
   custom code. An object without an image cannot be a row there: it is left out and reported.
@@ -294,7 +294,8 @@ def export_pool(
             "mass_g": _mass_or_none(row.mass_g),
             "description": row.description if isinstance(row.description, str) else "",
             "image_source": Path(row.image_path) if isinstance(row.image_path, str) else None,
-            "f_star_n": float(row.f_star_n), "trial_forces_n": [float(f) for f in row.trial_forces_n],
+            "f_star_n": float(row.f_star_n), "f_star_verified": bool(row.f_star_verified),
+            "trial_forces_n": [float(f) for f in row.trial_forces_n],
             "source": row.source, "session_id": row.session_id,
         })
 
@@ -376,11 +377,13 @@ def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: Expo
         record = {k: row[k] for k in ("id", "name", "category", "mass_g", "description")}
         if fmt == "jsonl":
             records.append({**record, "image": image, "f_star_n": row["f_star_n"],
-                            "trial_forces_n": row["trial_forces_n"], "source": row["source"]})
+                            "f_star_verified": row["f_star_verified"], "trial_forces_n": row["trial_forces_n"],
+                            "source": row["source"]})
             keys[row["id"]] = row["id"]
         elif fmt == "imagefolder":
             records.append({"file_name": image, **record, "f_star_n": row["f_star_n"],
-                            "trial_forces_n": row["trial_forces_n"], "source": row["source"]})
+                            "f_star_verified": row["f_star_verified"], "trial_forces_n": row["trial_forces_n"],
+                            "source": row["source"]})
             keys[row["id"]] = row["id"]
         else:
             records.append({"Object": names[row["id"]], "Image": image or "", "Mass": repr(row["mass_g"]),

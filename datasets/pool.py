@@ -68,7 +68,7 @@ SESSIONS_DIR = "sessions"
 SESSION_STATUSES = ("measured", "needs_teleop", "aborted")
 #: The source of sessions brought in from a published pool: no trials, no logs, an optional session-level image.
 IMPORTED_SOURCE = "imported"
-POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n",
+POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n", "f_star_verified",
                       "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
 _RESERVED_KEYS = ("session_id", "format_version")
 _OBJECT_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
@@ -252,6 +252,16 @@ class SessionRecord:
         """The minimum grasp force F* in newtons, or None."""
         value = self.record["f_star_n"]
         return None if value is None else float(value)
+
+    @property
+    def verified(self) -> bool:
+        """Whether F* is proven by lifts: an automatic session's verification lifts (its "verified"), or a
+        teleoperated session's accepted evidence (teleop accepts F* only with it). Imported labels are not."""
+        if self.f_star_n is None:
+            return False
+        if self.source == "teleop":
+            return True
+        return bool(self.record.get("verified", False))
 
     @property
     def object(self) -> dict[str, Any]:
@@ -539,7 +549,8 @@ def load_pool_table(root: Path) -> pd.DataFrame:
     Columns (see POOL_TABLE_COLUMNS): id, name, category (one of the catalog's, or "unknown" for an imported object
     the catalog does not know), mass_g, description (the latest one given with ``collect pool describe``, else the
     session's catalog snapshot's), image_path (absolute path of the first trial's image, or an imported session's
-    image; str or None), f_star_n (N), trial_forces_n (the trials' forces in N; empty for an imported session),
+    image; str or None), f_star_n (N), f_star_verified (whether lifts prove it, see SessionRecord.verified),
+    trial_forces_n (the trials' forces in N; empty for an imported session),
     source, session_id, started_at, ended_at, n_sessions (all sessions of the object, whatever their status). An
     empty pool gives an empty DataFrame with these columns; a root that does not exist is a PoolError (most likely
     a wrong path).
@@ -567,6 +578,7 @@ def load_pool_table(root: Path) -> pd.DataFrame:
             "id": object_id, "name": obj.get("name"), "category": obj.get("category"),
             "mass_g": obj.get("mass_g"), "description": description,
             "image_path": None if image is None else str(image), "f_star_n": latest.f_star_n,
+            "f_star_verified": latest.verified,
             "trial_forces_n": [t.force_n for t in trials if t.force_n is not None],
             "source": latest.source, "session_id": latest.session_id, "started_at": latest.started_at,
             "ended_at": latest.ended_at, "n_sessions": len(sessions),

@@ -51,14 +51,16 @@ GRAVITY_M_S2 = 9.81
 MU_LINES: tuple[float, ...] = (0.3, 0.5, 1.0)
 UNCATEGORISED = "uncategorised"
 ALL = "all"
-#: Columns of the table per category. objects: objects with any session; measured: with an F*; failures: objects
+#: Columns of the table per category. objects: objects with any session; measured: with an F*; verified: with an
+#: F* that lifts prove (verification lifts, or teleoperation's accepted evidence); failures: objects
 #: the automatic protocol failed on at least once (a session that needs teleoperation); pending: objects still
 #: without an F*; teleop_pct: the share of measured objects whose F* was found by teleoperation.
-CATEGORY_COLUMNS = ["category", "objects", "measured", "f_star_min_n", "f_star_median_n", "f_star_max_n",
-                    "failures", "pending", "teleop_pct"]
+CATEGORY_COLUMNS = ["category", "objects", "measured", "verified", "f_star_min_n", "f_star_median_n",
+                    "f_star_max_n", "failures", "pending", "teleop_pct"]
 #: Columns of the table per measured object. trial_spread_n is the largest trial force minus the smallest;
 #: apparent_mu is m g / F*, the Coulomb coefficient at which F* would just hold the object's weight.
-OBJECT_COLUMNS = ["id", "name", "category", "mass_g", "f_star_n", "n_trials", "trial_min_n", "trial_max_n",
+OBJECT_COLUMNS = ["id", "name", "category", "mass_g", "f_star_n", "f_star_verified",
+                  "n_trials", "trial_min_n", "trial_max_n",
                   "trial_spread_n", "apparent_mu", "source", "n_sessions"]
 FIGURE_NAMES = ("f_star_vs_mass", "f_star_per_category", "trial_force_spread")
 _DPI = 120
@@ -87,7 +89,7 @@ def object_table(pool_table: pd.DataFrame) -> pd.DataFrame:
         f_star = float(row.f_star_n)
         rows.append({
             "id": row.id, "name": row.name, "category": _category_of(row.category), "mass_g": mass_g,
-            "f_star_n": f_star, "n_trials": len(forces),
+            "f_star_n": f_star, "f_star_verified": bool(row.f_star_verified), "n_trials": len(forces),
             "trial_min_n": min(forces) if forces else math.nan, "trial_max_n": max(forces) if forces else math.nan,
             "trial_spread_n": max(forces) - min(forces) if forces else math.nan,
             "apparent_mu": mass_g / 1000.0 * GRAVITY_M_S2 / f_star if f_star > 0 else math.nan,
@@ -121,6 +123,7 @@ def category_table(pool_root: Path) -> pd.DataFrame:
             failed.add(session.object_id)
     f_star = dict(zip(measured["id"], measured["f_star_n"].astype(float), strict=True))
     source = dict(zip(measured["id"], measured["source"], strict=True))
+    verified = dict(zip(measured["id"], measured["f_star_verified"], strict=True))
 
     def row(name: str, ids: list[str]) -> dict[str, Any]:
         forces = [f_star[i] for i in ids if i in f_star]
@@ -129,6 +132,7 @@ def category_table(pool_root: Path) -> pd.DataFrame:
                 "f_star_min_n": min(forces) if forces else math.nan,
                 "f_star_median_n": float(np.median(forces)) if forces else math.nan,
                 "f_star_max_n": max(forces) if forces else math.nan,
+                "verified": sum(1 for i in ids if verified.get(i)),
                 "failures": sum(1 for i in ids if i in failed), "pending": sum(1 for i in ids if i not in f_star),
                 "teleop_pct": 100.0 * teleop / len(forces) if forces else math.nan}
 
@@ -144,7 +148,8 @@ def _cell(value: Any, digits: int) -> str:
     return str(value)
 
 
-_HEADINGS = {"category": "category", "objects": "objects", "measured": "measured", "f_star_min_n": "F* min (N)",
+_HEADINGS = {"category": "category", "objects": "objects", "measured": "measured", "verified": "verified",
+             "f_star_min_n": "F* min (N)",
              "f_star_median_n": "F* median (N)", "f_star_max_n": "F* max (N)", "failures": "failures",
              "pending": "pending", "teleop_pct": "teleop (%)"}
 

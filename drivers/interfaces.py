@@ -18,12 +18,22 @@ import numpy as np
 _log = logging.getLogger(__name__)
 
 
+# An object lies on its side when its upright height exceeds this many times the smallest side of its upright
+# footprint (a cylinder's diameter, a box's min(x, y)): standing, it would tip over as the fingers approach. 5 lays
+# down a straw (33) and a marker (6.7) but keeps tall boxes standing as they do on a real table (a sugar box, 4.6).
+LYING_HEIGHT_OVER_FOOTPRINT = 5.0
+
+
 @dataclass(frozen=True)
 class PhysicalObject:
     """What a rig needs to know of the object it is about to grasp.
 
-    shape is "box" (size_mm = [x, y, z]), "cylinder" ([diameter, height]) or "sphere" ([diameter]); the grasp
-    closes along x. friction is the Coulomb coefficient against the pads. rgba colours it in a simulation.
+    shape is "box" (size_mm = [x, y, z]), "cylinder" ([diameter, height]) or "sphere" ([diameter]), given upright:
+    z (the cylinder's axis) vertical. The grasp closes along x. friction is the Coulomb coefficient against the
+    pads. rgba colours it in a simulation.
+
+    The object rests on the table in a stable pose, as a real one would: upright, unless it is long and thin
+    (see :attr:`lying`), in which case it lies on its side, turned 90 degrees about x.
     """
 
     object_id: str
@@ -35,17 +45,48 @@ class PhysicalObject:
 
     @property
     def grasp_width_mm(self) -> float:
-        """The object's width between the fingers (along the closing axis)."""
+        """The object's width between the fingers (along the closing axis x), in either resting pose."""
         return float(self.size_mm[0])
 
     @property
-    def height_mm(self) -> float:
-        """The object's height standing on the table."""
+    def upright_height_mm(self) -> float:
+        """The object's height if it stood upright: a box's z, a cylinder's height, a sphere's diameter."""
         if self.shape == "box":
             return float(self.size_mm[2])
         if self.shape == "cylinder":
             return float(self.size_mm[1])
         return float(self.size_mm[0])
+
+    @property
+    def lying(self) -> bool:
+        """Whether the object rests on its side because standing upright would be unstable.
+
+        True when the upright height is more than LYING_HEIGHT_OVER_FOOTPRINT (5) times the smallest side of the
+        upright footprint (a cylinder taller than 5 diameters, a box with z > 5 min(x, y)), and lying would not be
+        as unstable (a box on its side stands on x by z with height y: y <= 5 min(x, z), so a thin flake stays
+        as it is). A lying object is turned
+        90 degrees about the closing axis x: a cylinder's axis and a box's z edge then run along y (horizontal,
+        perpendicular to the closing axis) and a box's y edge is vertical; the width between the fingers stays x.
+        Spheres, and anything not a box or a cylinder, stand.
+        """
+        if self.shape == "cylinder" and len(self.size_mm) == 2:
+            diameter_mm, height_mm = self.size_mm
+            return height_mm > LYING_HEIGHT_OVER_FOOTPRINT * diameter_mm
+        if self.shape == "box" and len(self.size_mm) == 3:
+            x_mm, y_mm, z_mm = self.size_mm
+            ratio = LYING_HEIGHT_OVER_FOOTPRINT
+            return z_mm > ratio * min(x_mm, y_mm) and y_mm <= ratio * min(x_mm, z_mm)
+        return False
+
+    @property
+    def height_mm(self) -> float:
+        """The object's height above the table in its resting pose (what the gripper sees on the table).
+
+        The upright height, or for a lying object its vertical extent on its side: a cylinder's diameter, a box's y.
+        """
+        if self.lying:
+            return float(self.size_mm[0] if self.shape == "cylinder" else self.size_mm[1])
+        return self.upright_height_mm
 
 
 @dataclass(frozen=True)

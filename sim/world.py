@@ -8,7 +8,10 @@ The physics follows the recipe in DESIGN.md ("What the simulation can do"):
 - soft contact (contactStiffness, contactDamping) on the pads only; frictionAnchor on the pads and on the object
   (on the pads alone, a 5 g tall box crept down at about 1 mm/s at 1.1 x m g / mu); the pads have friction 1.0 and
   the object its own coefficient (Bullet multiplies the two);
-- deterministicOverlappingPairs and a fixed solver iteration count, so a run is bit-identical for a seed.
+- deterministicOverlappingPairs and a fixed solver iteration count, so a run is bit-identical for a seed;
+- the object rests in a stable pose (:attr:`PhysicalObject.lying`): upright, or, when long and thin, on its side
+  turned 90 degrees about x with its long axis along y; a lying cylinder gets a little rolling friction, without
+  which Bullet sets it rolling on its own.
 
 Frames and units: the table top is the plane z = 0, the grasp closes along x, pad joint positions are the pad
 centres' x in metres (Bullet's unit); every public method speaks millimetres, newtons, seconds.
@@ -30,6 +33,16 @@ _SHAPES = ("box", "cylinder", "sphere")
 _TABLE_HALF_EXTENTS_M = (0.4, 0.4, 0.02)
 _TABLE_RGBA = (0.72, 0.62, 0.48, 1.0)
 _PAD_RGBA = (0.15, 0.15, 0.18, 1.0)
+# Object orientations (x, y, z, w): upright, and lying on its side, a 90 degree turn about the closing axis x
+# (the body's z goes to -y, its y to +z).
+_UPRIGHT_ORIENTATION = (0.0, 0.0, 0.0, 1.0)
+_LYING_ORIENTATION = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
+# The rolling friction (Bullet's, a length in metres; Bullet scales it by the other body's lateral friction) of a
+# cylinder lying on its side. Its line contact with the table makes Bullet's solver set it rolling by itself, the
+# roll feeding on itself: a 6 mm straw left alone rocked between the open pads at up to 85 rad/s within a second, and
+# 18-70 mm cylinders did the same. 0.1 mm of rolling resistance keeps them still; it resists rotation only, and the
+# slip threshold of a lying cylinder (1 g to 500 g) stays within 5% of m g / mu, as an upright one's.
+_LYING_CYLINDER_ROLLING_FRICTION_M = 1e-4
 
 CARRIAGE_JOINT = 0
 LEFT_PAD_JOINT = 1
@@ -141,6 +154,9 @@ class SimWorld:
             physicsClientId=c,
         )
         pb.setCollisionFilterGroupMask(gripper, CARRIAGE_JOINT, 0, 0, physicsClientId=c)
+        # A link without a visual shape is drawn from its collision shape (a white 60 mm box that hid an object lying
+        # lower than the carriage's top, such as a straw on its side); a fully transparent colour hides it.
+        pb.changeVisualShape(gripper, CARRIAGE_JOINT, rgbaColor=(1.0, 1.0, 1.0, 0.0), physicsClientId=c)
         for link in _ALL_JOINTS:
             pb.changeDynamics(gripper, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                               physicsClientId=c)
@@ -160,8 +176,13 @@ class SimWorld:
         pb.resetJointState(gripper, RIGHT_PAD_JOINT, open_q[1], physicsClientId=c)
         return gripper
 
-    def _object_shapes(self, obj: PhysicalObject) -> tuple[int, int, float]:
-        """Collision shape, visual shape and the height of its centre above the table, in metres."""
+    def _object_shapes(self, obj: PhysicalObject) -> tuple[int, int, float, tuple[float, float, float, float]]:
+        """Collision shape, visual shape, the height of its centre above the table (m) and the body's orientation.
+
+        The shapes are built upright (Bullet's box and cylinder have their z along the body's z); a lying object
+        (:attr:`PhysicalObject.lying`) gets the orientation of a 90 degree turn about x, which lays its z along y and
+        its y vertical, so its centre sits at half its resting height (:attr:`PhysicalObject.height_mm`).
+        """
         c = self._client
         size_m = tuple(v * _MM for v in obj.size_mm)
         key = (obj.shape, size_m)
@@ -169,22 +190,21 @@ class SimWorld:
             he = (size_m[0] / 2, size_m[1] / 2, size_m[2] / 2)
             col_args: dict = {"halfExtents": he}
             vis_args: dict = {"halfExtents": he}
-            centre_z = he[2]
             geom = pb.GEOM_BOX
         elif obj.shape == "cylinder":
             col_args = {"radius": size_m[0] / 2, "height": size_m[1]}
             vis_args = {"radius": size_m[0] / 2, "length": size_m[1]}
-            centre_z = size_m[1] / 2
             geom = pb.GEOM_CYLINDER
         else:
             col_args = {"radius": size_m[0] / 2}
             vis_args = {"radius": size_m[0] / 2}
-            centre_z = size_m[0] / 2
             geom = pb.GEOM_SPHERE
+        centre_z = obj.height_mm * _MM / 2.0
+        orientation = _LYING_ORIENTATION if obj.lying else _UPRIGHT_ORIENTATION
         if key not in self._shape_cache:
             self._shape_cache[key] = pb.createCollisionShape(geom, physicsClientId=c, **col_args)
         vis = pb.createVisualShape(geom, rgbaColor=obj.rgba, physicsClientId=c, **vis_args)
-        return self._shape_cache[key], vis, centre_z
+        return self._shape_cache[key], vis, centre_z, orientation
 
     @staticmethod
     def _check_object(obj: PhysicalObject, open_gap_mm: float) -> None:
@@ -208,10 +228,13 @@ class SimWorld:
 
     # ----------------------------------------------------------------------------------------------- trials
     def place_object(self, obj: PhysicalObject) -> None:
-        """Reset the scene for a new trial with ``obj`` standing on the table centred between the open pads.
+        """Reset the scene for a new trial with ``obj`` resting on the table centred between the open pads.
 
-        The pads are opened, the carriage is at height 0, and the pads' vertical centre is at the grasp height:
-        the object's mid-height, but no higher than ``settings.grasp_height_max_mm``. The sim clock keeps running.
+        The object rests in its stable pose: upright, or on its side when it is long and thin
+        (:attr:`PhysicalObject.lying`: turned 90 degrees about x, its long axis along y). The pads are opened, the
+        carriage is at height 0, and the pads' vertical centre is at the grasp height: half the object's resting
+        height (:attr:`PhysicalObject.height_mm`), but no higher than ``settings.grasp_height_max_mm``. The sim
+        clock keeps running.
         """
         s, c = self.settings, self._client
         self._check_object(obj, s.open_gap_mm)
@@ -222,14 +245,15 @@ class SimWorld:
         pb.resetBasePositionAndOrientation(
             self.gripper_id, (0.0, 0.0, self.grasp_height_mm * _MM), (0.0, 0.0, 0.0, 1.0), physicsClientId=c
         )
-        col, vis, centre_z = self._object_shapes(obj)
+        col, vis, centre_z, orientation = self._object_shapes(obj)
         body = pb.createMultiBody(
             baseMass=obj.mass_g * 1e-3, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-            basePosition=(0.0, 0.0, centre_z), physicsClientId=c,
+            basePosition=(0.0, 0.0, centre_z), baseOrientation=orientation, physicsClientId=c,
         )
+        rolling_friction_m = _LYING_CYLINDER_ROLLING_FRICTION_M if obj.lying and obj.shape == "cylinder" else 0.0
         pb.changeDynamics(
             body, -1, lateralFriction=obj.friction, restitution=0.0, linearDamping=0.0, angularDamping=0.0,
-            rollingFriction=0.0, spinningFriction=0.0, frictionAnchor=1, physicsClientId=c,
+            rollingFriction=rolling_friction_m, spinningFriction=0.0, frictionAnchor=1, physicsClientId=c,
         )
         self.object_id = body
         self.object = obj

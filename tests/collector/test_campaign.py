@@ -32,7 +32,7 @@ def test_a_campaign_records_every_trial_and_its_log(tmp_path: Path, mustard) -> 
     assert result.status == CampaignStatus.MEASURED
     [session] = pool.sessions("mustard")
     assert session.dir == result.session_dir
-    assert session.record["protocol"]["version"] == "1"
+    assert session.record["protocol"]["version"] == "2"
     assert session.record["rig"]["name"] == "sim"
     assert session.record["seed"] == 3
     assert session.record["object"]["mass_g"] == mustard.mass_g
@@ -50,9 +50,24 @@ def test_a_campaign_records_every_trial_and_its_log(tmp_path: Path, mustard) -> 
         hold = log.tactile[log.tactile["t_s"] <= next(e["t_s"] for e in log.events if e["kind"] == "outcome")]
         assert hold["grasp_force_n"].iloc[-50:].mean() == pytest.approx(trial.force_n, abs=0.1)
         assert trial.image_path is not None and trial.image_path.is_file()
+    # The label is verified: the evidence lifts are in the record, each with a complete log read back.
+    verification = session.record["verification"]
+    assert session.record["verified"] is True and session.verified
+    assert session.f_star_n == verification["f_star_n"] == result.f_star_n
+    assert session.record["f_star_protocol_n"] == result.f_star_protocol_n
+    roles = {lift["evidence"]: lift for lift in verification["lifts"] if lift["evidence"]}
+    assert roles["held_at_f_star"]["target_force_n"] == result.f_star_n
+    assert roles["failed_below_f_star"]["target_force_n"] == pytest.approx(result.f_star_n - 0.25)
+    for lift in verification["lifts"]:
+        log = read_trial_log(session.dir / lift["log"])
+        assert log.complete and log.metadata["trial"]["kind"] == "verification"
+        assert log.pregrasp_image is None
+        outcomes = [e["fields"]["outcome"] for e in log.events if e["kind"] == "outcome"]
+        assert outcomes == [lift["outcome"]]
     table = load_pool_table(tmp_path / "pool")
     assert list(table["id"]) == ["mustard"]
     assert table.iloc[0]["f_star_n"] == result.f_star_n
+    assert bool(table.iloc[0]["f_star_verified"])
 
 
 def test_same_seed_same_result_and_remeasuring_adds_a_session(tmp_path: Path, mustard) -> None:

@@ -1,7 +1,7 @@
-"""Physics acceptance: the full protocol on the PyBullet rig finds F* within one 0.25 N step of m g / mu.
+"""Physics acceptance: the full protocol on the PyBullet rig finds F* = the smallest 0.25 N level above m g / mu.
 
-Each case is a whole 3-trial campaign (zero, close, lift with slip-driven tightening, settle, median, ceiling),
-run on the real simulation through the same collector code a hardware rig uses.
+Each case is a whole 3-trial campaign (zero, close, lift with slip-driven tightening, settle, median, ceiling, then
+the verification lifts), run on the real simulation through the same collector code a hardware rig uses.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ CASES = [
 
 @pytest.mark.physics
 @pytest.mark.parametrize(("shape", "size_mm", "mass_g", "friction"), CASES)
-def test_campaign_f_star_is_within_one_step_of_m_g_over_mu(
+def test_campaign_f_star_is_the_smallest_level_at_or_above_m_g_over_mu(
     tmp_path: Path, shape: str, size_mm: tuple[float, ...], mass_g: float, friction: float
 ) -> None:
     obj = CatalogObject(
@@ -46,4 +46,5 @@ def test_campaign_f_star_is_within_one_step_of_m_g_over_mu(
         result = run_campaign(rig, obj, params, Pool(tmp_path / "pool"), seed=7)
     assert result.status == CampaignStatus.MEASURED, result.failure_reason
     expected_n = ceil_to_step(mass_g / 1000.0 * GRAVITY_M_S2 / friction, 0.25)
-    assert abs(result.f_star_n - expected_n) <= 0.25 + 1e-9, (result.f_star_n, expected_n, result.trial_forces_n)
+    assert result.verified
+    assert result.f_star_n == pytest.approx(expected_n), (result.f_star_n, expected_n, result.f_star_protocol_n)

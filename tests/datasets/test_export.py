@@ -70,8 +70,8 @@ def test_jsonl_has_one_record_per_object_with_images_and_a_manifest(pool_root: P
     assert summary.exported == sorted(MEASURED) and summary.needs_teleop == ["drill"] and summary.aborted == ["banana"]
     records = [json.loads(line) for line in (out / "pool.jsonl").read_text(encoding="utf-8").splitlines()]
     assert [r["id"] for r in records] == sorted(MEASURED)
-    assert all(list(r) == ["id", "name", "category", "mass_g", "description", "image", "f_star_n", "trial_forces_n",
-                           "source"] for r in records)
+    assert all(list(r) == ["id", "name", "category", "mass_g", "description", "image", "f_star_n",
+                           "f_star_verified", "trial_forces_n", "source"] for r in records)
     egg = records[0]
     catalog = load_catalog()
     assert egg["name"] == catalog["egg"].name and egg["category"] == "fragile-light"
@@ -106,7 +106,7 @@ def test_the_imagefolder_export_loads_with_hugging_face_datasets(pool_root: Path
     assert proc.returncode == 0, proc.stderr
     loaded = json.loads(proc.stdout.strip().splitlines()[-1])
     assert loaded["columns"] == ["image", "id", "name", "category", "mass_g", "description", "f_star_n",
-                                 "trial_forces_n", "source"]
+                                 "f_star_verified", "trial_forces_n", "source"]
     rows = sorted(loaded["rows"], key=lambda r: r["id"])
     assert [r["id"] for r in rows] == sorted(MEASURED)
     assert rows[0]["description"] == "A brown egg." and rows[0]["f_star_n"] == 0.25

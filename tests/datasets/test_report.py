@@ -109,8 +109,8 @@ def test_write_report_writes_figures_and_tables(known_pool: Path, tmp_path: Path
     assert list(back.columns) == CATEGORY_COLUMNS and list(back["objects"]) == [3, 3, 1, 7]
     assert len(pd.read_csv(report.files["objects_csv"])) == 5
     summary = report.files["summary_md"].read_text()
-    assert "| fragile-light | 3 | 3 | 0.25 | 0.50 | 1.50 | 1 | 0 | 33.33 |" in summary
-    assert "| cuboid | 3 | 1 | 7.25 | 7.25 | 7.25 | 1 | 2 | 0.00 |" in summary
+    assert "| fragile-light | 3 | 3 | 1 | 0.25 | 0.50 | 1.50 | 1 | 0 | 33.33 |" in summary
+    assert "| cuboid | 3 | 1 | 0 | 7.25 | 7.25 | 7.25 | 1 | 2 | 0.00 |" in summary
     assert "![f_star_vs_mass](f_star_vs_mass.png)" in summary
     again = write_report(known_pool, out)  # a report is regenerated in place
     assert again.files == report.files
@@ -122,7 +122,7 @@ def test_report_of_a_pool_with_failures_only(tmp_path: Path) -> None:
     report = write_report(pool.root, tmp_path / "out")
     assert report.objects.empty and list(report.categories["measured"]) == [0, 0]
     assert all(path.stat().st_size > 5_000 for path in report.figures.values())
-    assert "| odd | 1 | 0 | - | - | - | 1 | 1 | - |" in report.files["summary_md"].read_text()
+    assert "| odd | 1 | 0 | 0 | - | - | - | 1 | 1 | - |" in report.files["summary_md"].read_text()
 
 
 def test_empty_or_missing_pool_is_an_error(tmp_path: Path) -> None:

@@ -77,7 +77,8 @@ def test_the_grasp_holds_just_above_m_g_over_mu_and_slips_just_below(
     rig.prepare_trial(obj)
     rig.tactile.zero()
     squeeze_to(rig, obj, ratio * threshold_n)
-    assert grasp_force(rig) == pytest.approx(ratio * threshold_n, rel=0.01)
+    # 1 %, or 1 mN for the lightest objects (0.03 N to squeeze to: the last correction step leaves ~0.7 mN)
+    assert grasp_force(rig) == pytest.approx(ratio * threshold_n, rel=0.01, abs=0.001)
     z0_mm = rig.world.object_position_mm()[2]
 
     lift_mm, lift_speed_mm_s = 20.0, 5.0
