@@ -33,7 +33,13 @@ def test_run_mustard_prints_f_star_and_leaves_three_readable_logs(mustard_run) -
     assert out["status"] == "measured"
     forces = out["trial_forces_n"]
     assert len(forces) == 3
-    assert out["f_star_n"] == pytest.approx(math.ceil(round(statistics.median(forces) / 0.25, 9)) * 0.25)
+    assert out["f_star_protocol_n"] == pytest.approx(math.ceil(round(statistics.median(forces) / 0.25, 9)) * 0.25)
+    # The verified label: mustard needs m g / mu = 8.45 N, so 8.5 N holds and 8.25 N slips.
+    assert out["verified"] is True and out["f_star_n"] == pytest.approx(8.5)
+    lifts = {lift["evidence"]: lift for lift in out["verification"]["lifts"] if lift["evidence"]}
+    assert lifts["held_at_f_star"]["target_force_n"] == 8.5 and lifts["held_at_f_star"]["outcome"] == "held"
+    assert lifts["failed_below_f_star"]["target_force_n"] == 8.25 and lifts["failed_below_f_star"]["held"] is False
+    assert all(Path(lift["log"]).is_file() for lift in out["verification"]["lifts"])
     session = Path(out["session"])
     assert session.is_dir() and session.is_relative_to(workdir / "pool")
     assert len(out["trials"]) == 3
