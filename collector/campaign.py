@@ -10,13 +10,14 @@ verified.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import logging
 import statistics
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
 from forcepool.collector.interrupts import OperatorInterrupt
@@ -28,6 +29,7 @@ from forcepool.collector.verification import Verification, VerificationLift, lif
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
 from forcepool.drivers.interfaces import PhysicalObject, Rig
+from forcepool.protocols.errors import PoolError
 
 _log = logging.getLogger(__name__)
 
@@ -142,6 +144,7 @@ def run_campaign(
     result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
     started_at = utc_now()
     interrupted = False
+    log_lost: PoolError | None = None
     with pool.begin_session(obj.id) as session, LogWorker() as log_worker, OperatorInterrupt() as interrupt:
         trials = _TrialRecorder(rig, obj, params, seed, session, log_worker, interrupt, on_step)
         try:
@@ -167,7 +170,16 @@ def run_campaign(
             # A second Ctrl-C, or one raised by a callback: keep what was measured so far.
             _log.warning("interrupted; recording the %d finished trials", len(result.trials))
             interrupted = True
-        _conclude(result, params, interrupted)
+        except PoolError as error:
+            # A trial's log was lost (the writer died): that trial was stopped in order; keep the ones before it.
+            _log.error("%s; recording the %d finished trials", error, len(result.trials))
+            log_lost = error
+            if result.verification is None and result.f_star_protocol_n is not None:
+                result.verification = Verification(False, None, result.f_star_protocol_n, str(error),
+                                                   ended=LiftOutcome.ABORTED.value, lifts=trials.lifts)
+        _conclude(result, params, interrupted or log_lost is not None)
+        if log_lost is not None:
+            result.failure_reason = f"a trial log was lost: {log_lost}"
         record: dict[str, Any] = {
             "object": obj.to_dict(),
             "protocol": params.as_record(),
@@ -185,6 +197,8 @@ def run_campaign(
             "verification": result.verification.as_record() if result.verification else None,
         }
         result.session_dir = session.commit(record)
+    if log_lost is not None:
+        raise PoolError(f"{log_lost}; the trials before it are recorded in {result.session_dir}")
     if interrupted:
         raise KeyboardInterrupt
     return result
@@ -236,7 +250,7 @@ class _TrialRecorder:
             "trial": {"index": index, "seed": self.seed, "kind": "verification"},
             "verification": {"target_force_n": target_force_n, "hold_s": params.verify_hold_s},
         }
-        with self.log_worker.open(log_path, self.epoch_ns, metadata) as log:
+        with _discarded_if_lost(log_path), self.log_worker.open(log_path, self.epoch_ns, metadata) as log:
             TrialRunner(rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)  # type: ignore[arg-type]
         res = machine.result
         lift = VerificationLift(
@@ -275,7 +289,8 @@ class _TrialRecorder:
             "rig": self.rig_record,
             "trial": {"index": index, "seed": self.seed},
         }
-        with self.log_worker.open(log_path, self.epoch_ns, metadata, image_path=image_path) as log:
+        with _discarded_if_lost(log_path, image_path), \
+                self.log_worker.open(log_path, self.epoch_ns, metadata, image_path=image_path) as log:
             run = TrialRunner(rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)
         res = run.result
         return TrialSummary(
@@ -292,6 +307,17 @@ class _TrialRecorder:
             image=image_path.relative_to(session.root).as_posix() if run.image is not None else None,
             log=log_path.relative_to(session.root).as_posix(),
         )
+
+
+@contextlib.contextmanager
+def _discarded_if_lost(*paths: Path) -> Iterator[None]:
+    """Remove a trial's partial files when its log is lost (PoolError), so that no unreadable log is committed."""
+    try:
+        yield
+    except PoolError:
+        for path in paths:
+            path.unlink(missing_ok=True)
+        raise
 
 
 def _verify(

@@ -1,5 +1,6 @@
 """Options and helpers shared by the `collect` commands: the common options, the object lookup, and the rule
-that picks the force limit (--force-limit-n, else the rig file's, else the protocol's; never above the rig file's)."""
+that picks the force limit (--force-limit-n, else the lower of the rig's and the protocol file's; a protocol file may
+lower the rig's limit, never raise it, and --force-limit-n never exceeds a rig file's)."""
 
 from __future__ import annotations
 
@@ -61,9 +62,22 @@ def resolve_force_limit_n(rig_spec: RigSpec, requested_n: Optional[float], proto
 
 
 def protocol_params(protocol: Optional[Path], rig_spec: RigSpec, force_limit_n: Optional[float]) -> ProtocolParams:
-    """The protocol parameters (defaults or a TOML file) with the resolved force limit."""
+    """The protocol parameters (defaults or a TOML file) with the resolved force limit.
+
+    A protocol file's force_limit_n may lower the rig's limit (its rig file's, else the built-in default of the
+    simulated and emulated rigs), never raise it: a file that tries is a ConfigurationError naming it.
+    """
     params = ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()
-    return params.with_overrides(force_limit_n=resolve_force_limit_n(rig_spec, force_limit_n, params.force_limit_n))
+    rig_limit_n = rig_spec.force_limit_n if rig_spec.force_limit_n is not None else DEFAULT_FORCE_LIMIT_N
+    if protocol and params.force_limit_n > rig_limit_n:
+        raise ConfigurationError(
+            f"{protocol}: force_limit_n = {params.force_limit_n:g} N is above the rig's force limit "
+            f"({rig_limit_n:g} N); a protocol file may lower the limit, never raise it"
+        )
+    protocol_n = min(params.force_limit_n, rig_limit_n)
+    if force_limit_n is None:
+        return params.with_overrides(force_limit_n=protocol_n)
+    return params.with_overrides(force_limit_n=resolve_force_limit_n(rig_spec, force_limit_n, protocol_n))
 
 
 def reflow(text: str) -> str:

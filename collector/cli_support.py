@@ -2,7 +2,7 @@
 
 Exit codes (also in the README and `collect --help`):
   0  measured / done          3  needs teleoperation       5  pool error
-  1  internal error (a bug)   4  device fault              130 interrupted (Ctrl-C)
+  1  internal error (a bug)   4  device fault              130 interrupted (Ctrl-C, SIGTERM, SIGHUP)
   2  bad input (unknown object, bad option, malformed catalog or rig file)
 """
 

@@ -183,6 +183,9 @@ class FixedForceLift(ProtocolMachine):
         elif state in (LiftState.LOWERING, LiftState.RELEASING):
             self._hold.set_target(None, self._t_state_s)
 
+    def _touchdown_height_mm(self) -> float:
+        return self._last_slip_height_mm or 0.0
+
     def _timeout_s(self, state: LiftState) -> float:
         if state is LiftState.HOLDING:
             return self.hold_s + 10.0

@@ -165,6 +165,9 @@ class QueuedTrialLog:
 
     def __init__(self, worker: LogWorker, path: Path, batch: list[tuple[str, tuple[Any, ...]]]) -> None:
         self.path = path
+        #: Why the log cannot be written any more (the worker died), or None. A call never raises for it: the
+        #: control loop polls this and stops the trial in order, since a lift must not end mid-air for a log.
+        self.failure: str | None = None
         self._worker = worker
         self._batch = batch
         self._closed = False
@@ -178,7 +181,13 @@ class QueuedTrialLog:
     def _flush(self) -> None:
         if self._batch:
             batch, self._batch = self._batch, []
-            self._worker.send(batch)
+            if self.failure is not None:
+                return
+            try:
+                self._worker.send(batch)
+            except PoolError as error:
+                self.failure = f"{self.path}: {error}"
+                _log.error("trial log lost: %s", self.failure)
 
     def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float], slip: bool) -> None:
         """See TrialLogWriter.tactile."""
@@ -220,6 +229,8 @@ class QueuedTrialLog:
         self._closed = True
         self._call(_CLOSE, ())
         self._flush()
+        if self.failure is not None:
+            raise PoolError(self.failure)
         self._worker.wait_closed(self.path)
 
     def __enter__(self) -> "QueuedTrialLog":

@@ -31,6 +31,46 @@ def _default_timeouts_s() -> dict[str, float]:
     }
 
 
+#: The physical range of each numeric protocol parameter: (low, high, whether low itself is allowed). Checked before
+#: any device moves, so that no file can send the arm metres up, make a bound infinite or a label absurd.
+PARAMETER_RANGES: dict[str, tuple[float, float, bool]] = {
+    "start_force_n": (0.0, 50.0, False),
+    "lift_height_mm": (0.0, 300.0, False),
+    "lift_speed_mm_s": (0.1, 100.0, True),
+    "tighten_step_mm": (0.0, 20.0, False),
+    "round_step_n": (0.01, 5.0, True),
+    "force_limit_n": (0.0, 200.0, False),
+    "approach_speed_mm_s": (0.1, 200.0, True),
+    "approach_margin_mm": (0.0, 100.0, True),
+    "close_speed_mm_s": (0.1, 100.0, True),
+    "contact_force_n": (0.0, 5.0, False),
+    "force_confirm_s": (0.0, 1.0, True),
+    "contact_search_mm": (0.0, 200.0, False),
+    "slip_refractory_s": (0.0, 5.0, True),
+    "settle_time_s": (0.0, 60.0, True),
+    "drop_force_fraction": (0.0, 1.0, True),
+    "drop_confirm_s": (0.0, 5.0, True),
+    "force_limit_margin_n": (0.0, 10.0, True),
+    "min_clear_lift_mm": (0.0, 100.0, True),
+    "max_extra_lift_mm": (0.0, 300.0, True),
+    "lower_speed_mm_s": (0.1, 200.0, True),
+    "set_down_speed_mm_s": (0.1, 50.0, True),
+    "set_down_margin_mm": (0.0, 100.0, True),
+    "gap_tolerance_mm": (0.0, 20.0, False),
+    "height_tolerance_mm": (0.0, 20.0, False),
+    "zero_duration_s": (0.0, 10.0, True),
+    "hold_gain_mm_per_n_s": (0.0, 200.0, False),
+    "hold_max_speed_mm_s": (0.0, 200.0, False),
+    "hold_settle_s": (0.0, 10.0, False),
+    "hold_sample_tolerance_n": (0.0, 5.0, False),
+    "hold_mean_tolerance_n": (0.0, 1.0, False),
+    "verify_hold_s": (0.0, 120.0, False),
+    "lift_ramp_s": (0.0, 10.0, True),
+}
+MAX_TRIALS = 100
+MAX_TIMEOUT_S = 600.0
+
+
 @dataclass(frozen=True)
 class ForceHoldSettings:
     """The knobs of the force-holding controller. Forces in N, speeds in mm/s, times in s.
@@ -74,8 +114,11 @@ class ProtocolParams:
     # With the object's width known, fingers that close this far inside it without reaching the start force have
     # found no object (the measured gap, unlike the commanded one, stops at the object's surface).
     contact_search_mm: float = 15.0
-    # A slip within this window after a tightening is the same slip, not a new one.
-    slip_refractory_s: float = 0.2
+    # A slip within this window after a tightening is the same slip, not a new one. The tightening itself takes
+    # about 20 ms and the slip flag clears 20-80 ms after the slip stops (sim window, FORTE band power). 0.2 s was
+    # too slow for heavy round objects: a sphere needing 4 N (16 tightenings) was still slipping when the 30 mm pads
+    # had risen 14.5 mm past its equator, and dropped.
+    slip_refractory_s: float = 0.1
     # After the lift, no slip for this long before the trial force is taken (the mean over this window).
     settle_time_s: float = 0.5
     # Force lost during the lift: the grasp force stays below this fraction of the start force for drop_confirm_s.
@@ -89,6 +132,12 @@ class ProtocolParams:
     min_clear_lift_mm: float = 5.0
     max_extra_lift_mm: float = 50.0
     lower_speed_mm_s: float = 40.0
+    # Lowering is fast only down to set_down_margin_mm above where the object will touch the table (where it last
+    # slipped on the way up, else the grasp pose), then at set_down_speed_mm_s: set down at 40 mm/s, a heavy
+    # object's impact drove the measured grasp force 1.3 N past a 10 N limit (a pad's inertia on top of its capped
+    # spring); at 5 mm/s it stays below.
+    set_down_speed_mm_s: float = 5.0
+    set_down_margin_mm: float = 10.0
     gap_tolerance_mm: float = 1.0
     height_tolerance_mm: float = 0.5
     zero_duration_s: float = 0.1
@@ -113,29 +162,18 @@ class ProtocolParams:
     timeouts_s: dict[str, float] = field(default_factory=_default_timeouts_s)
 
     def __post_init__(self) -> None:
-        positive = (
-            "start_force_n", "lift_height_mm", "lift_speed_mm_s", "tighten_step_mm", "round_step_n",
-            "force_limit_n", "approach_speed_mm_s", "close_speed_mm_s", "contact_force_n", "contact_search_mm",
-            "lower_speed_mm_s",
-            "gap_tolerance_mm", "height_tolerance_mm",
-            "hold_gain_mm_per_n_s", "hold_max_speed_mm_s", "hold_settle_s", "hold_sample_tolerance_n",
-            "hold_mean_tolerance_n", "verify_hold_s",
-        )
-        for name in positive:
+        for name, (low, high, low_included) in PARAMETER_RANGES.items():
             value = getattr(self, name)
-            if not (_is_number(value) and math.isfinite(value) and value > 0):
-                raise ConfigurationError(f"protocol parameter {name} must be a positive number, got {value!r}")
-        non_negative = (
-            "approach_margin_mm", "force_confirm_s", "contact_search_mm",
-            "slip_refractory_s", "settle_time_s", "drop_force_fraction", "drop_confirm_s", "force_limit_margin_n",
-            "zero_duration_s", "min_clear_lift_mm", "max_extra_lift_mm", "lift_ramp_s",
-        )
-        for name in non_negative:
-            value = getattr(self, name)
-            if not (_is_number(value) and math.isfinite(value) and value >= 0):
-                raise ConfigurationError(f"protocol parameter {name} must be a number >= 0, got {value!r}")
-        if not isinstance(self.trials, int) or isinstance(self.trials, bool) or self.trials < 1:
-            raise ConfigurationError(f"protocol parameter trials must be a whole number >= 1, got {self.trials!r}")
+            inside = _is_number(value) and math.isfinite(value) and (value >= low if low_included else value > low)
+            if not (inside and value <= high):
+                bracket = "[" if low_included else "("
+                raise ConfigurationError(
+                    f"protocol parameter {name} must be a number in {bracket}{low:g}, {high:g}], got {value!r}"
+                )
+        if not isinstance(self.trials, int) or isinstance(self.trials, bool) or not 1 <= self.trials <= MAX_TRIALS:
+            raise ConfigurationError(
+                f"protocol parameter trials must be a whole number from 1 to {MAX_TRIALS}, got {self.trials!r}"
+            )
         if not isinstance(self.verify, bool):
             raise ConfigurationError(f"protocol parameter verify must be true or false, got {self.verify!r}")
         if self.aggregate not in ("median", "mean", "max"):
@@ -153,8 +191,10 @@ class ProtocolParams:
         if unknown:
             raise ConfigurationError(f"unknown protocol states in timeouts_s: {', '.join(sorted(unknown))}")
         for state, value in self.timeouts_s.items():
-            if not (_is_number(value) and value > 0):
-                raise ConfigurationError(f"timeouts_s.{state} must be a positive number of seconds, got {value!r}")
+            if not (_is_number(value) and math.isfinite(value) and 0 < value <= MAX_TIMEOUT_S):
+                raise ConfigurationError(
+                    f"timeouts_s.{state} must be a number of seconds in (0, {MAX_TIMEOUT_S:g}], got {value!r}"
+                )
 
     def timeout_s(self, state: str) -> float:
         """The longest a state may last before the trial ends as a timeout."""

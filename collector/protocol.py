@@ -130,6 +130,11 @@ class TrialResult:
     peak_force_n: float
 
 
+def set_down_height_mm(touchdown_height_mm: float, params: ProtocolParams) -> float:
+    """The arm height (mm) down to which lowering may be fast: set_down_margin_mm above the expected touchdown."""
+    return max(0.0, touchdown_height_mm) + params.set_down_margin_mm
+
+
 class ProtocolMachine:
     """What the trial and the grasp check share: a pure state machine that opens, zeroes, captures the pre-grasp
     image, does its own grasp and lift, and always leaves through lowering and releasing.
@@ -174,6 +179,8 @@ class ProtocolMachine:
         self._gap_command_mm = open_gap_mm
         self._abort_reason: str | None = None
         self._result: Any = None
+        self._last_height_mm = 0.0
+        self._set_down_from_mm: float | None = None
 
     # -- public ---------------------------------------------------------------------------------------------------
 
@@ -211,6 +218,7 @@ class ProtocolMachine:
         if self.done:
             return []
         self._observe(obs)
+        self._last_height_mm = obs.height_mm
         dt_s = max(0.0, obs.t_s - self._t_prev_s)
         self._t_prev_s = obs.t_s
 
@@ -237,6 +245,11 @@ class ProtocolMachine:
         """How long ``state`` may last, in s."""
         return self._timeouts_s[state]
 
+    def _touchdown_height_mm(self) -> float:
+        """The arm height (mm) at which the lifted object will touch the table on the way down: where it last
+        slipped while the arm rose (it stayed on the table until then), else the grasp pose."""
+        return 0.0
+
     def _finish(self, obs: Observation, reason: str | None) -> None:
         """Enter DONE and build the result."""
         raise NotImplementedError
@@ -256,7 +269,11 @@ class ProtocolMachine:
         self._enter(self.states.APPROACHING, obs)
 
     def _lowering(self, obs: Observation, dt_s: float) -> None:
-        if obs.height_mm <= self.params.height_tolerance_mm:
+        p = self.params
+        if self._set_down_from_mm is not None and obs.height_mm <= self._set_down_from_mm + p.height_tolerance_mm:
+            self._set_down_from_mm = None
+            self._pending.append(MoveArm(0.0, p.set_down_speed_mm_s))
+        if obs.height_mm <= p.height_tolerance_mm:
             self._enter(self.states.RELEASING, obs)
 
     def _releasing(self, obs: Observation, dt_s: float) -> None:
@@ -281,7 +298,12 @@ class ProtocolMachine:
         elif state is states.CAPTURING:
             self._pending.append(CaptureImage())
         elif state is states.LOWERING:
-            self._pending.append(MoveArm(0.0, self.params.lower_speed_mm_s))
+            self._set_down_from_mm = set_down_height_mm(self._touchdown_height_mm(), self.params)
+            if self._last_height_mm > self._set_down_from_mm:
+                self._pending.append(MoveArm(self._set_down_from_mm, self.params.lower_speed_mm_s))
+            else:
+                self._set_down_from_mm = None
+                self._pending.append(MoveArm(0.0, self.params.set_down_speed_mm_s))
         self._on_enter(state)
 
     def _command_gap(self, gap_mm: float) -> None:
@@ -522,6 +544,9 @@ class TrialMachine(ProtocolMachine):
         if self._above_since_s is None:
             self._above_since_s = obs.t_s
         return obs.t_s - self._above_since_s >= self.params.force_confirm_s
+
+    def _touchdown_height_mm(self) -> float:
+        return self._height_at_last_slip_mm
 
     def _approach_target_mm(self) -> float:
         if self.object_width_mm is None:

@@ -434,7 +434,10 @@ class _TeleopLoop(TrialRunner):
             try:
                 if self.interrupt is not None and self.interrupt.requested and not quit_sent:
                     quit_sent = True
-                    machine.request_quit("interrupted by the operator (Ctrl-C)")
+                    machine.request_quit(self.interrupt.reason)
+                if self.log is not None and self.log.failure is not None and not quit_sent:
+                    quit_sent = True
+                    machine.request_quit(f"the trial log writer failed: {self.log.failure}")
                 clock.tick()
                 obs = self._observe()
                 log = self.log

@@ -36,7 +36,13 @@ STATE_LOG_PERIOD_S = 0.01
 
 
 class TrialLog(Protocol):
-    """What the runner writes a trial's log through (forcepool.datasets.trial_log.TrialLogWriter is one)."""
+    """What the runner writes a trial's log through (forcepool.collector.log_worker.QueuedTrialLog is one).
+
+    failure says why the log cannot be written any more (None while it can): the runner then stops the trial in
+    order (lower, open) rather than leaving the object up in the air for a log.
+    """
+
+    failure: str | None
 
     def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float], slip: bool) -> None: ...
     def gripper_state(self, t_s: float, gap_mm: float, commanded_gap_mm: float) -> None: ...
@@ -90,7 +96,11 @@ class TrialRunner:
             try:
                 if self.interrupt is not None and self.interrupt.requested and not abort_requested:
                     abort_requested = True
-                    machine.request_abort("interrupted by the operator (Ctrl-C)")
+                    machine.request_abort(self.interrupt.reason)
+                if self.log.failure is not None and not abort_requested:
+                    abort_requested = True
+                    _log.error("the trial log is lost; stopping the trial in order (lower, open)")
+                    machine.request_abort(f"the trial log writer failed: {self.log.failure}")
                 clock.tick()
                 obs = self._observe()
                 self.log.tactile(clock.now_s(), obs.t_s, obs.finger_forces_n, obs.slip)

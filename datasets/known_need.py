@@ -2,13 +2,11 @@
 interval, away from both levels. For checking labels on the simulation (the label acceptance test and
 benchmarks/label_agreement.py): the right F* is the smallest 0.25 N level at or above the need.
 
-The ranges are those of a tabletop pool (masses 1 g to 1.5 kg, friction 0.04 to 3), with two limits of the
-simulation per shape (measured, not yet fixed): a sphere needing more than about 4 N is still slipping when the
-30 mm pads have risen 14.5 mm past its equator in the paper's trials, and drops (the 2 mm tightenings, one per
-0.2 s refractory window, cannot follow it); and a cylinder with friction below about 0.1 holds only well above
-m g / mu (one at mu 0.08 needing 3.1 N held only at 8 N). So spheres need at most 4 N and cylinders have friction of
-at least 0.15; boxes and spheres cover the low frictions. No need is above 6 N: the simulated friction is within
-0.5 % of m g / mu (forcepool.sim.settings), 0.03 N at 6 N.
+The ranges are those of a tabletop pool (masses 1 g to 1.5 kg, friction 0.04 to 3). Two limits of the simulation
+(measured, not yet fixed) bound them: a cylinder with friction below about 0.1 tilts a little as its rim leaves the
+table and then holds only a few per cent above m g / mu (one at mu 0.064 and 2.40 N held at 2.75 N, not 2.5 N), so
+cylinders have friction of at least 0.1 (boxes and spheres cover the low frictions); and no need is above 6 N, since
+the simulated friction holds up to 0.5 % above m g / mu on heavy boxes (forcepool.sim.settings), 0.03 N at 6 N.
 """
 
 from __future__ import annotations
@@ -27,8 +25,8 @@ MASS_RANGE_G = (1.0, 1500.0)
 FRICTION_RANGE = (0.04, 3.0)
 #: Per shape: the highest need in N and the lowest friction (see the module docstring).
 SHAPE_LIMITS: dict[str, tuple[float, float]] = {
-    "sphere": (4.0, FRICTION_RANGE[0]),
-    "cylinder": (6.0, 0.15),
+    "sphere": (6.0, FRICTION_RANGE[0]),
+    "cylinder": (6.0, 0.1),
     "box": (6.0, FRICTION_RANGE[0]),
 }
 

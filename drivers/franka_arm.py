@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from forcepool.drivers import safe_exit
 from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Arm, DeviceInfo
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceFaultError
@@ -263,6 +264,8 @@ class FrankaArm(Arm):
             self._closed = True
             self._robot = None
             raise
+        # Stopped however the process ends but SIGKILL, SIGTERM and SIGHUP included (see safe_exit).
+        safe_exit.register(self)
 
     # --- opening ---
 
@@ -561,6 +564,7 @@ class FrankaArm(Arm):
         if self._closed:
             return
         self._closed = True
+        safe_exit.unregister(self)
         if self._robot is not None:
             self._halt()
         self._robot = None

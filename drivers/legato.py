@@ -31,6 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import serial
 
+from forcepool.drivers import safe_exit
 from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import DeviceInfo, Gripper
 from forcepool.drivers.serial_port import open_serial
@@ -338,6 +339,8 @@ class LegatoGripper(Gripper):
         self._faults: dict[int, list[str]] = {}
         self._state_request = sync_read_packet(_STATE_ADDRESS, _STATE_LENGTH, self._ids)
         self._state_expected = [(servo_id, _STATE_LENGTH) for servo_id in self._ids]
+        # Torque off however the process ends but SIGKILL, SIGTERM and SIGHUP included (see safe_exit).
+        safe_exit.register(self)
         try:
             self._port = open_serial(settings.port, settings.baud, timeout_s=settings.timeout_s, what=WHAT)
             self._bus = _Bus(self._port, settings.retries, settings.timeout_s)
@@ -690,6 +693,7 @@ class LegatoGripper(Gripper):
         if self._closed:
             return
         self._closed = True
+        safe_exit.unregister(self)
         port, bus = self._port, self._bus
         if port is None:
             return

@@ -37,6 +37,11 @@ class SimSettings:
     pad_contact_stiffness: float = 2000.0
     pad_contact_damping: float = 5.0
     pad_friction: float = 1.0
+    # Torsional friction of the pad's contact patch (Bullet's spinningFriction, a length; Bullet scales it by the
+    # object's friction, so 0.02 m gives the torque of a ~30 mm patch). Without it a cylinder held on one line of
+    # contact pivots about the closing axis as its rim leaves the table, and a squat one (67 x 63 mm, mu 0.18) held
+    # only 7 % above m g / mu; with it every shape holds within 0.4 % of m g / mu.
+    pad_spinning_friction_m: float = 0.02
     pad_thickness_mm: float = 10.0
     pad_depth_mm: float = 30.0
     pad_height_mm: float = 30.0

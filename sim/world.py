@@ -164,6 +164,7 @@ class SimWorld:
             pb.changeDynamics(
                 gripper, pad,
                 lateralFriction=s.pad_friction,
+                spinningFriction=s.pad_spinning_friction_m,
                 contactStiffness=s.pad_contact_stiffness,
                 contactDamping=s.pad_contact_damping,
                 frictionAnchor=1,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.drivers.registry import open_rig
-from forcepool.protocols.errors import DeviceFaultError
+from forcepool.protocols.errors import DeviceFaultError, PoolError
 
 
 @pytest.fixture
@@ -123,7 +124,10 @@ def test_a_device_fault_ends_the_trial_safely_and_is_recorded(tmp_path: Path, mu
     assert pool.sessions("mustard")[0].record["failure_reason"] == result.failure_reason
 
 
-def test_sigint_to_collect_run_exits_130_with_the_session_recorded(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_a_stop_signal_to_collect_run_lowers_opens_exits_130_and_records_the_session(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
     collect = str(Path(sys.executable).with_name("collect"))
     proc = subprocess.Popen(
         [collect, "run", "--object", "mustard", "--json"], cwd=tmp_path,
@@ -134,13 +138,22 @@ def test_sigint_to_collect_run_exits_130_with_the_session_recorded(tmp_path: Pat
     while time.monotonic() < deadline and not (staging.is_dir() and any(staging.iterdir())):
         time.sleep(0.02)
     time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     [session] = Pool(tmp_path / "pool").sessions("mustard")
     assert session.status == "aborted"
     assert not any((tmp_path / "pool" / ".staging").iterdir())
+    # The last trial was stopped in order: the log ends with the arm down and the gripper open.
+    trial = session.trials[-1]
+    assert trial.status == "aborted"
+    if sig is not signal.SIGINT:
+        assert sig.name in trial.reason
+    log = read_trial_log(trial.log_path)
+    assert log.complete
+    states = [e["state_to"] for e in log.events if e["kind"] == "transition"]
+    assert states[-2:] == ["releasing", "done"]
 
 
 def test_a_second_ctrl_c_stops_the_arm_at_once(tmp_path: Path, mustard) -> None:
@@ -188,10 +201,53 @@ def test_a_short_object_slides_out_and_is_recorded_as_dropped(tmp_path: Path) ->
 
     puck = CatalogObject(
         id="puck", name="heavy puck", category="cylinder", mass_g=450.0, shape="box",
-        size_mm=(60.0, 60.0, 15.0), friction=0.5,
+        size_mm=(60.0, 60.0, 4.0), friction=0.5,
     )
     with open_rig("sim", seed=0) as rig:
         result = run_campaign(rig, puck, ProtocolParams(), Pool(tmp_path / "pool"), seed=0)
     assert result.status == CampaignStatus.NEEDS_TELEOP
     assert [t.status for t in result.trials] == ["dropped"]
     assert "lost" in result.failure_reason
+
+
+def _kill_the_log_worker() -> None:
+    """SIGKILL this process's trial log writer child (found by its command line)."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes()
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == os.getpid() and b"forcepool.collector.log_worker" in cmdline:
+            os.kill(int(entry.name), signal.SIGKILL)
+            return
+    raise AssertionError("no log worker child found")
+
+
+def test_a_dead_log_writer_mid_lift_lowers_opens_and_commits_the_trials_before_it(tmp_path: Path, mustard) -> None:
+    pool = Pool(tmp_path / "pool")
+    killed = {"at_mm": None}
+
+    def kill_mid_lift(obs: Observation, machine: TrialMachine) -> None:
+        if killed["at_mm"] is None and machine.state is State.LIFTING and obs.height_mm > 20.0 and \
+                trial_index["n"] == 2:
+            killed["at_mm"] = obs.height_mm
+            _kill_the_log_worker()
+
+    trial_index = {"n": 0}
+    with open_rig("sim", seed=0) as rig:
+        with pytest.raises(PoolError, match="log"):
+            run_campaign(rig, mustard, ProtocolParams(), pool, seed=0, on_step=kill_mid_lift,
+                         on_trial_start=lambda index: trial_index.update(n=index))
+        # Stopped in order before the error: the arm down, the gripper open.
+        assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.5)
+        assert rig.gripper.read_gap_mm() >= rig.gripper.open_gap_mm - 1.0
+    assert killed["at_mm"] is not None
+    [session] = pool.sessions("mustard")
+    assert session.status == "aborted" and "log" in session.record["failure_reason"]
+    assert [t.index for t in session.trials] == [1] and session.trials[0].status == "measured"
+    assert read_trial_log(session.trials[0].log_path).complete
+    assert not (session.dir / "logs" / "trial-2.mcap").exists()
+    assert not any((tmp_path / "pool" / ".staging").iterdir())

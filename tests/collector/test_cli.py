@@ -146,3 +146,31 @@ def test_protocol_file_sets_parameters_and_a_bad_one_is_one_line(tmp_path: Path)
     bad = collect("run", "--object", "mustard", "--protocol", str(protocol), cwd=tmp_path)
     assert bad.returncode == 2
     assert bad.stderr.strip().count("\n") == 0 and "lift_speed_mm_s" in bad.stderr and "short.toml" in bad.stderr
+
+
+@pytest.mark.parametrize(("line", "field"), [
+    ("force_limit_n = 50.0", "force_limit_n"),
+    ("lift_height_mm = 1e6", "lift_height_mm"),
+    ("lift_speed_mm_s = 1e-300", "lift_speed_mm_s"),
+    ("round_step_n = 1e300", "round_step_n"),
+    ("[timeouts_s]\nclosing = inf", "timeouts_s.closing"),
+    ("force_limit_n = true", "force_limit_n"),
+])
+def test_a_protocol_file_cannot_remove_a_safety_margin(tmp_path: Path, line: str, field: str) -> None:
+    protocol = tmp_path / "protocol.toml"
+    protocol.write_text(line + "\n")
+    done = collect("run", "--object", "mustard", "--protocol", str(protocol), cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    [message] = done.stderr.strip().splitlines()
+    assert message.startswith("error: ") and str(protocol) in message and field in message
+    assert not (tmp_path / "pool").exists(), "refused before the rig opened or the pool was touched"
+
+
+def test_a_protocol_file_may_lower_the_force_limit(tmp_path: Path) -> None:
+    protocol = tmp_path / "protocol.toml"
+    protocol.write_text("force_limit_n = 5.0\ntrials = 1\nverify = false\n")
+    done = collect("run", "--object", "mustard", "--protocol", str(protocol), "--json", cwd=tmp_path)
+    out = json.loads(done.stdout)
+    session = json.loads((Path(out["session"]) / "session.json").read_text())
+    assert session["protocol"]["force_limit_n"] == 5.0
+    assert out["status"] == "needs_teleop" and "force_limit" in out["failure_reason"]

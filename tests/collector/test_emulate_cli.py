@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Iterator
@@ -160,3 +161,46 @@ def test_doctor_checks_a_rig_file_of_real_devices_one_by_one(gripper_link: Path,
     assert [by_kind[k]["healthy"] for k in ("gripper", "tactile", "camera", "arm")] == [True, True, True, False]
     assert by_kind["tactile"]["rate_hz"] == pytest.approx(2000, rel=0.2)
     assert "forcepool[franka]" in (by_kind["arm"]["error"] or "") + (by_kind["arm"]["hint"] or "")
+
+
+_HOST = """
+import sys, time
+from forcepool.drivers.legato import open_legato_gripper
+gripper = open_legato_gripper(port=sys.argv[1], force_limit_n=10.0)
+gripper.command_gap(40.0)
+print("holding", flush=True)
+time.sleep(120)
+"""
+
+
+def _torque_enable(link: Path) -> list[int]:
+    port = PortHandler(str(link))
+    assert port.openPort() and port.setBaudRate(1_000_000)
+    packets = PacketHandler(2.0)
+    try:
+        values = []
+        for servo_id in (1, 2):
+            value, result, error = packets.read1ByteTxRx(port, servo_id, 64)  # Torque Enable
+            assert result == COMM_SUCCESS, packets.getTxRxResult(result)
+            values.append(value)
+        return values
+    finally:
+        port.closePort()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT], ids=lambda s: s.name)
+def test_a_host_process_stopped_by_a_signal_leaves_the_servos_with_torque_off(
+    gripper_link: Path, sig: signal.Signals
+) -> None:
+    host = subprocess.Popen([sys.executable, "-c", _HOST, str(gripper_link)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert host.stdout is not None and host.stdout.readline().strip() == "holding", host.stderr
+    except AssertionError:
+        host.kill()
+        raise
+    host.send_signal(sig)
+    _, stderr = host.communicate(timeout=60)
+    assert host.returncode != 0 and "Traceback" not in stderr or sig is signal.SIGINT, stderr
+    # The vendor SDK reads the servos the dead host held: both are limp.
+    assert _torque_enable(gripper_link) == [0, 0]

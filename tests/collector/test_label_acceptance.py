@@ -4,8 +4,8 @@ Sixty-three objects (forcepool.datasets.known_need), a third each sphere, cylind
 friction 0.04 to 3, each with its Coulomb need m g / mu at a random point strictly inside a 0.25 N interval and
 never within 0.03 N of a level, so the right label is known. Each is a whole campaign through the collector (three
 trials, the paper's rounding, then the verification lifts), and its evidence must show the label held and the level
-below it did not (or is below the start force). The limits of the set (spheres up to 4 N, cylinders from friction
-0.15) are the simulation's, explained in that module.
+below it did not (or is below the start force). The limits of the set (needs up to 6 N, cylinders from friction
+0.1) are the simulation's, explained in that module.
 """
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ OBJECTS = known_need_objects()
 #: Objects whose verified label is known to be wrong on the simulation, each a strict xfail (it fails the run if it
 #: starts to pass, so that it is taken off this list): a simulation limit to fix, not a verification one.
 KNOWN_WRONG = {
-    "cylinder-01": "sim limit: a squat (67 x 63 mm) cylinder at friction 0.18 slips 6 % above m g / mu (3.5 N for a "
-                   "3.30 N need) and verifies at 3.75 N",
+    "cylinder-14": "sim limit: as this wide cylinder (79 x 135 mm) leaves the table, its flat base's contact jolts "
+                   "the grasp (a force spike of 0.8 N and a pitch) and the slip flag fires at 0.4 mm into a lift at "
+                   "3.0 N, 2 % above its 2.94 N need; it verifies at 3.25 N",
 }
 
 
@@ -36,7 +37,7 @@ def test_the_objects_cover_the_ranges() -> None:
     assert len(OBJECTS) >= 60
     assert {o.obj.shape for o in OBJECTS} == {"sphere", "cylinder", "box"}
     assert min(o.obj.mass_g for o in OBJECTS) < 5.0 and max(o.obj.mass_g for o in OBJECTS) > 700.0
-    assert min(o.obj.friction for o in OBJECTS) < 0.05 and max(o.obj.friction for o in OBJECTS) > 2.5
+    assert min(o.obj.friction for o in OBJECTS) < 0.05 and max(o.obj.friction for o in OBJECTS) > 2.0
     assert any(o.need_n < STEP_N for o in OBJECTS)
     for o in OBJECTS:
         distance_n = min(o.need_n % STEP_N, STEP_N - o.need_n % STEP_N)

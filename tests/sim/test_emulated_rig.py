@@ -26,11 +26,21 @@ def collect_json(*args: str) -> dict:
     return json.loads(done.stdout)
 
 
-def test_mustard_on_the_emulated_rig_agrees_with_the_sim_rig_within_one_step(tmp_path: Path) -> None:
+#: The grasp force may read this far above the limit from sensor noise alone (about 5 sigma of the emulated FORTE
+#: pipeline's grasp force); the force itself never passes the limit.
+NOISE_BAND_N = 0.1
+
+
+def test_mustard_on_the_emulated_rig_agrees_with_the_sim_rig(tmp_path: Path) -> None:
     emulated = collect_json("run", "--rig", "emulated", "--object", "mustard", "--pool", str(tmp_path / "e"))
     simulated = collect_json("run", "--rig", "sim", "--object", "mustard", "--pool", str(tmp_path / "s"))
     assert emulated["status"] == simulated["status"] == "measured"
-    assert abs(emulated["f_star_n"] - simulated["f_star_n"]) <= 0.25
+    assert emulated["verified"] and simulated["verified"]
+    assert emulated["f_star_n"] == simulated["f_star_n"]
+    # The force limit (10 N) held on the measured force in every state of every trial and verification lift.
+    logs = [t["log"] for t in emulated["trials"]] + [lift["log"] for lift in emulated["verification"]["lifts"]]
+    for log in logs:
+        assert read_trial_log(Path(log)).tactile["grasp_force_n"].max() <= 10.0 + NOISE_BAND_N, log
     session = json.loads((Path(emulated["session"]) / "session.json").read_text())
     devices = session["rig"]["devices"]
     assert devices["gripper"]["backend"] == "legato" and devices["tactile"]["backend"] == "forte"
