@@ -134,7 +134,9 @@ def evaluate_command(
     ),
     folds: int = typer.Option(5, "--folds", help="Cross-validation folds (baselines)."),
     k: int = typer.Option(7, "--k", help="Experiences averaged per prediction (exp-force-avg, random-exp)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the fold split and of random-exp (same seed, same scores)."),
+    seed: int = typer.Option(
+        0, "--seed", min=0, help="Seed of the fold split and of random-exp (same seed, same scores)."
+    ),
     per_category: bool = typer.Option(False, "--per-category", help="Also score baselines per category."),
     pool: Path = _PoolOption,
     csv_out: Optional[Path] = typer.Option(None, "--csv", help="Also write the table as CSV to this file."),

@@ -39,6 +39,7 @@ class CampaignStatus:
 
     MEASURED = "measured"
     NEEDS_TELEOP = "needs_teleop"
+    DEVICE_FAULT = "device_fault"  # a device failed: the rig needs a look, not the object teleoperation
     ABORTED = "aborted"
 
 
@@ -89,6 +90,14 @@ class CampaignResult:
     def trial_forces_n(self) -> list[float]:
         """The forces of the measured trials, in order."""
         return [t.force_n for t in self.trials if t.force_n is not None]
+
+
+class CampaignInterrupted(KeyboardInterrupt):
+    """An interrupted campaign, raised once its session is recorded; result is what was recorded."""
+
+    def __init__(self, result: CampaignResult) -> None:
+        super().__init__(f"{result.object_id}: interrupted")
+        self.result = result
 
 
 def physical_object(obj: CatalogObject) -> PhysicalObject:
@@ -156,6 +165,8 @@ def run_campaign(
                     on_trial_start(index)
                 summary = trials.run(index)
                 result.trials.append(summary)
+                if trials.stopped_at_once:
+                    raise KeyboardInterrupt
                 if on_trial_end is not None:
                     on_trial_end(index, summary)
                 if summary.status == Outcome.ABORTED.value:
@@ -200,7 +211,7 @@ def run_campaign(
     if log_lost is not None:
         raise PoolError(f"{log_lost}; the trials before it are recorded in {result.session_dir}")
     if interrupted:
-        raise KeyboardInterrupt
+        raise CampaignInterrupted(result)
     return result
 
 
@@ -229,6 +240,8 @@ class _TrialRecorder:
         self.on_step = on_step
         self.rig_record = rig.describe()
         self.lifts: list[VerificationLift] = []
+        #: Set when an interrupt arrived while a finished run's log closed: stop once it is recorded.
+        self.stopped_at_once = False
         # Logs stamp rig-clock seconds after this epoch: the wall time at which the rig clock read zero.
         self.epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
 
@@ -250,8 +263,7 @@ class _TrialRecorder:
             "trial": {"index": index, "seed": self.seed, "kind": "verification"},
             "verification": {"target_force_n": target_force_n, "hold_s": params.verify_hold_s},
         }
-        with _discarded_if_lost(log_path), self.log_worker.open(log_path, self.epoch_ns, metadata) as log:
-            TrialRunner(rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)  # type: ignore[arg-type]
+        self._drive(machine, log_path, metadata)  # type: ignore[arg-type]
         res = machine.result
         lift = VerificationLift(
             index=index,
@@ -269,6 +281,27 @@ class _TrialRecorder:
         )
         self.lifts.append(lift)
         return lift
+
+    def _drive(
+        self, machine: TrialMachine, log_path: Path, metadata: dict[str, Any], image_path: Path | None = None
+    ) -> Any:
+        """Run machine on the rig with its log; returns the pre-grasp image (or None).
+
+        An interrupt that arrives once the machine has ended, while its log is being finished, is held until the
+        caller has recorded the run (stopped_at_once), so that no finished trial is left out of the session.
+        """
+        ended = False
+        image = None
+        try:
+            with _discarded_if_lost(log_path, *([image_path] if image_path else [])), \
+                    self.log_worker.open(log_path, self.epoch_ns, metadata, image_path=image_path) as log:
+                image = TrialRunner(self.rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine).image
+                ended = True
+        except KeyboardInterrupt:
+            if not ended:
+                raise
+            self.stopped_at_once = True
+        return image
 
     def run(self, index: int) -> TrialSummary:
         """Run trial number index and return its summary."""
@@ -289,10 +322,8 @@ class _TrialRecorder:
             "rig": self.rig_record,
             "trial": {"index": index, "seed": self.seed},
         }
-        with _discarded_if_lost(log_path, image_path), \
-                self.log_worker.open(log_path, self.epoch_ns, metadata, image_path=image_path) as log:
-            run = TrialRunner(rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)
-        res = run.result
+        image = self._drive(machine, log_path, metadata, image_path)
+        res = machine.result
         return TrialSummary(
             index=index,
             status=res.outcome.value,
@@ -304,7 +335,7 @@ class _TrialRecorder:
             reason=res.reason,
             start_force_n=res.start_force_n,
             peak_force_n=res.peak_force_n,
-            image=image_path.relative_to(session.root).as_posix() if run.image is not None else None,
+            image=image_path.relative_to(session.root).as_posix() if image is not None else None,
             log=log_path.relative_to(session.root).as_posix(),
         )
 
@@ -330,7 +361,10 @@ def _verify(
             raise KeyboardInterrupt
         if on_lift is not None:
             on_lift(index, target_force_n)
-        return trials.run_lift(index, target_force_n)
+        lift = trials.run_lift(index, target_force_n)
+        if trials.stopped_at_once:
+            raise KeyboardInterrupt
+        return lift
 
     assert result.f_star_protocol_n is not None
     try:
@@ -351,13 +385,15 @@ def _conclude(result: CampaignResult, params: ProtocolParams, interrupted: bool)
         result.status = CampaignStatus.ABORTED
         result.failure_reason = "interrupted by the operator"
     elif failed:
-        result.status = CampaignStatus.NEEDS_TELEOP
+        result.status = CampaignStatus.DEVICE_FAULT if failed[0].status == Outcome.DEVICE_FAULT.value \
+            else CampaignStatus.NEEDS_TELEOP
         result.failure_reason = f"trial {failed[0].index}: {failed[0].status}: {failed[0].reason}"
     elif len(result.trials) == params.trials:
         result.status = CampaignStatus.MEASURED
         result.f_star_protocol_n = aggregate_force_n(result.trial_forces_n, params)
         if verification is not None and not verification.verified:
-            result.status = CampaignStatus.NEEDS_TELEOP
+            result.status = CampaignStatus.DEVICE_FAULT if verification.ended == LiftOutcome.DEVICE_FAULT.value \
+                else CampaignStatus.NEEDS_TELEOP
             result.failure_reason = f"the label {result.f_star_protocol_n:g} N could not be verified: " \
                                     f"{verification.reason}"
         elif verification is not None:

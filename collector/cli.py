@@ -13,7 +13,7 @@ from rich.table import Table
 
 from forcepool.collector.analysis_cli import evaluate_command, log_app, report_command
 from forcepool.collector.calibrate_cli import calibrate_app
-from forcepool.collector.campaign import CampaignResult, CampaignStatus, run_campaign
+from forcepool.collector.campaign import CampaignInterrupted, CampaignResult, CampaignStatus, run_campaign
 from forcepool.collector.cli_options import (
     CatalogOption,
     JsonOption,
@@ -27,6 +27,7 @@ from forcepool.collector.cli_options import (
 from forcepool.collector.cli_support import (
     EXIT_CODES_HELP,
     EXIT_DEVICE_FAULT,
+    EXIT_INTERRUPTED,
     EXIT_NEEDS_TELEOP,
     EXIT_OK,
     err_console,
@@ -37,7 +38,7 @@ from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.collector.doctor import check_rig
 from forcepool.collector.emulate_cli import emulate_app
 from forcepool.collector.grasp_cli import grasp_command
-from forcepool.collector.pool_data_cli import describe_command, export_command, import_command
+from forcepool.collector.pool_data_cli import check_command, describe_command, export_command, import_command
 from forcepool.collector.teleop_cli import offer_teleop, pending_command, teleop_command
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
@@ -107,7 +108,7 @@ def run(
     ),
     catalog: Optional[list[Path]] = CatalogOption,
     pool: Path = PoolOption,
-    seed: int = typer.Option(0, "--seed", help="Seed of the simulated sensor noise (same seed, same result)."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the simulated sensor noise (same seed, same result)."),
     rig: str = RigOption,
     force_limit_n: Optional[float] = typer.Option(
         None, "--force-limit-n",
@@ -141,7 +142,11 @@ def run(
     experience_pool = Pool(pool)
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
-            result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
+            try:
+                result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
+            except CampaignInterrupted as interrupted:  # stdout still gets the JSON of what was recorded
+                print_json(_campaign_json(interrupted.result))
+                raise
         else:
             _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig_spec.name!r}")
             with CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm) as display:
@@ -157,10 +162,13 @@ def run(
         _out.print(f"session: {result.session_dir}")
     if result.status == CampaignStatus.MEASURED:
         return EXIT_OK
+    if result.status == CampaignStatus.DEVICE_FAULT:
+        if not json_output:
+            _err.print(f"{obj.id}: a device failed: {result.failure_reason} (check the rig with collect doctor, then "
+                       "measure it again)", markup=False)
+        return EXIT_DEVICE_FAULT
     if not json_output:
         _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}", markup=False)
-    if result.device_fault:
-        return EXIT_DEVICE_FAULT
     if not json_output:  # in a terminal, offer to measure it by hand there and then
         return offer_teleop(
             _err, obj.id, rig, pool, seed=seed, force_limit_n=params.force_limit_n, catalog=catalog, protocol=protocol
@@ -268,7 +276,7 @@ def doctor(
         None, "--force-limit-n",
         help=f"The force limit to open the gripper with, in N (default {DEFAULT_FORCE_LIMIT_N:g}).",
     ),
-    seed: int = typer.Option(0, "--seed", help="Seed of simulated noise, for simulated rigs."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of simulated noise, for simulated rigs."),
     json_output: bool = JsonOption,
 ) -> int:
     """Check each device of a rig: found or not, model and firmware, stream rate, last error, and what to try.
@@ -306,6 +314,7 @@ app.command("export")(export_command)
 pool_app.command("describe")(describe_command)
 pool_app.command("import")(import_command)
 pool_app.command("pending")(pending_command)
+pool_app.command("check")(check_command)
 app.command("report")(report_command)
 app.add_typer(log_app, name="log")
 app.command("evaluate")(evaluate_command)
@@ -316,7 +325,11 @@ app.add_typer(calibrate_app, name="calibrate")
 def main() -> None:
     """Entry point of the `collect` console script."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # before a command's own handling is in place (start-up, imports)
+        err_console.print("interrupted")
+        raise SystemExit(EXIT_INTERRUPTED) from None
 
 
 if __name__ == "__main__":

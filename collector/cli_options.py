@@ -27,7 +27,7 @@ RigOption = typer.Option(
     help="The rig: a name (sim, the built-in simulation; emulated, the real drivers against emulated devices) "
     "or the path of a rig file (TOML).",
 )
-SeedOption = typer.Option(0, "--seed", help="Seed of the simulated sensor noise (same seed, same result).")
+SeedOption = typer.Option(0, "--seed", min=0, help="Seed of the simulated sensor noise (same seed, same result).")
 ProtocolOption = typer.Option(
     None, "--protocol", help="A TOML file of protocol parameters (lift_height_mm, lift_speed_mm_s, ...)."
 )

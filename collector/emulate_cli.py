@@ -84,7 +84,7 @@ def emulate_fingers(
     rate_hz: float = typer.Option(2000.0, "--rate-hz", min=1.0, help="Lines per second (the FORTE board: 2000)."),
     force_n: float = typer.Option(0.0, "--force-n", min=0.0, help="A constant load on each finger, in N."),
     slipping: bool = typer.Option(False, "--slipping", help="Add the vibration of a slipping object."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the channel noise."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the channel noise."),
 ) -> None:
     """Emulate the FORTE fingers' board: six pressure channels as `T1:<v>,...,T6:<v>` lines at 2 kHz."""
     from forcepool.sim.forte_emulator import serve_fingers_emulator

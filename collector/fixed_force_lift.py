@@ -292,6 +292,10 @@ class FixedForceLift(ProtocolMachine):
         if watch.dropped(obs, self.target_force_n):
             self._fail(LiftOutcome.DROPPED, f"grasp force lost ({force_n:.3f} N) at {obs.height_mm:.1f} mm", obs)
             return True
+        if lifting and obs.height_mm < p.height_tolerance_mm:
+            # The arm has not risen yet: what the slip window holds is the grasp settling on the table, not the
+            # lift (a light cylinder rocking on its rim flagged slips at 0.0 mm); a real slip goes on as it rises.
+            return False
         if obs.slip:
             self._last_slip_height_mm = obs.height_mm
         if not watch.new_slip(obs):

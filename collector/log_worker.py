@@ -35,6 +35,8 @@ _OPEN, _CLOSE = "_open", "_close"
 SEND_BUFFER_BYTES = 4 << 20
 # Finishing a log (the last chunk, the summary) takes milliseconds; this long means the worker is stuck.
 CLOSE_TIMEOUT_S = 60.0
+# The worker's messages back: a write failure as soon as it happens (a full disk), and the answer to a close.
+_FAILED, _CLOSED = "failed", "closed"
 
 
 def _serve(conn: Connection) -> None:
@@ -60,7 +62,7 @@ def _serve(conn: Connection) -> None:
                 elif name == _CLOSE:
                     if writer is not None:
                         writer.close()
-                    conn.send(failure)
+                    conn.send((_CLOSED, failure))
                     writer, failure = None, None
                 elif writer is not None and failure is None:
                     if name == "event":
@@ -72,9 +74,14 @@ def _serve(conn: Connection) -> None:
                             image_path.write_bytes(png)
                     else:
                         getattr(writer, name)(*args)
-            except Exception as error:  # noqa: BLE001 - reported to the control process at close
-                failure = failure or f"{type(error).__name__}: {error}"
-                _log.error("trial log writer failed: %s", failure)
+            except Exception as error:  # noqa: BLE001 - reported to the control process at once and at close
+                if failure is None:
+                    failure = f"{type(error).__name__}: {error}"
+                    _log.error("trial log writer failed: %s", failure)
+                    try:
+                        conn.send((_FAILED, failure))
+                    except OSError:
+                        return
 
 
 class LogWorker:
@@ -102,6 +109,8 @@ class LogWorker:
         # Room for the first seconds of messages while the worker is still importing (the kernel caps the size).
         parent_socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
         self._conn = Connection(parent_socket.detach())
+        #: The worker's messages received but not yet handled (see _FAILED and _CLOSED).
+        self._inbox: list[tuple[str, str | None]] = []
 
     @property
     def pid(self) -> int | None:
@@ -123,18 +132,31 @@ class LogWorker:
         return QueuedTrialLog(self, Path(path), [(_OPEN, opening)])
 
     def send(self, batch: list[tuple[str, tuple[Any, ...]]]) -> None:
-        """Hand a batch of calls to the worker."""
+        """Hand a batch of calls to the worker; a write failure it has reported since is raised as a PoolError."""
         try:
             self._conn.send(batch)
+            while self._conn.poll():
+                self._inbox.append(self._conn.recv())
         except (BrokenPipeError, EOFError, OSError) as error:
             raise PoolError(f"the trial log writer process has stopped ({error})") from None
+        for kind, text in self._inbox:
+            if kind == _FAILED:
+                self._inbox.remove((kind, text))
+                raise PoolError(f"writing the trial log failed: {text}")
 
     def wait_closed(self, path: Path) -> None:
         """Wait until the worker has finished the log at path; raises PoolError if writing it failed."""
         try:
-            if not self._conn.poll(CLOSE_TIMEOUT_S):
-                raise PoolError(f"{path}: the trial log writer did not finish it within {CLOSE_TIMEOUT_S:g} s")
-            failure = self._conn.recv()
+            while True:  # a write failure reported earlier may come before the close's answer
+                if not self._inbox:
+                    if not self._conn.poll(CLOSE_TIMEOUT_S):
+                        raise PoolError(
+                            f"{path}: the trial log writer did not finish it within {CLOSE_TIMEOUT_S:g} s"
+                        )
+                    self._inbox.append(self._conn.recv())
+                kind, failure = self._inbox.pop(0)
+                if kind == _CLOSED:
+                    break
         except (EOFError, OSError) as error:
             raise PoolError(f"{path}: the trial log writer process stopped before finishing it ({error})") from None
         if failure is not None:
@@ -231,7 +253,18 @@ class QueuedTrialLog:
         self._flush()
         if self.failure is not None:
             raise PoolError(self.failure)
-        self._worker.wait_closed(self.path)
+        # The trial has ended when its log closes: an interrupt now must not leave a finished trial without its
+        # log, so the wait goes on (milliseconds) and the interrupt is raised once the file is complete.
+        interrupted = False
+        while True:
+            try:
+                self._worker.wait_closed(self.path)
+                break
+            except KeyboardInterrupt:
+                interrupted = True
+                _log.warning("interrupted while %s closes: finishing it first", self.path.name)
+        if interrupted:
+            raise KeyboardInterrupt
 
     def __enter__(self) -> "QueuedTrialLog":
         return self

@@ -1,7 +1,8 @@
 """Which objects still need teleoperation: the pool's sessions read back, nothing written.
 
 An object is pending when one of its sessions needs teleoperation (status "needs_teleop": the automatic protocol
-failed) and no later session measured it. Sessions that ended "aborted" (Ctrl-C, or a teleop session quit without an
+failed) or ended on a device fault (status "device_fault": the rig needs a look before the object is measured
+again), and no later session measured it. Sessions that ended "aborted" (Ctrl-C, or a teleop session quit without an
 F*) are no success, so they leave it pending; they are counted as attempts.
 """
 
@@ -14,6 +15,10 @@ from forcepool.datasets.pool import Pool
 from forcepool.protocols.errors import PoolError
 
 NEEDS_TELEOP = "needs_teleop"
+DEVICE_FAULT = "device_fault"
+#: What to do next, by the status of the session that failed.
+NEXT_STEPS = {NEEDS_TELEOP: "measure it by hand (collect teleop)",
+              DEVICE_FAULT: "check the rig (collect doctor), then collect run again"}
 MEASURED = "measured"
 
 
@@ -37,10 +42,16 @@ class PendingObject:
     failed_status: str | None
     previous_f_star_n: float | None
     attempts_since: int
+    status: str = NEEDS_TELEOP
+
+    @property
+    def next_step(self) -> str:
+        """What to do about it, in words."""
+        return NEXT_STEPS[self.status]
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data, for --json."""
-        return asdict(self)
+        return {**asdict(self), "next_step": self.next_step}
 
 
 def pending_objects(pool: Pool) -> list[PendingObject]:
@@ -53,7 +64,7 @@ def pending_objects(pool: Pool) -> list[PendingObject]:
     pending = []
     for object_id in pool.object_ids():
         sessions = pool.sessions(object_id)
-        failures = [i for i, s in enumerate(sessions) if s.status == NEEDS_TELEOP]
+        failures = [i for i, s in enumerate(sessions) if s.status in NEXT_STEPS]
         if not failures:
             continue
         last_failure = failures[-1]
@@ -75,5 +86,6 @@ def pending_objects(pool: Pool) -> list[PendingObject]:
             failed_status=failed_trials[-1].status if failed_trials else None,
             previous_f_star_n=earlier[-1].f_star_n if earlier else None,
             attempts_since=len(later),
+            status=failed.status,
         ))
     return pending

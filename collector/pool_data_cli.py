@@ -5,6 +5,7 @@ Registered in forcepool.collector.cli as::
     app.command("export")(export_command)
     pool_app.command("describe")(describe_command)
     pool_app.command("import")(import_command)
+    pool_app.command("check")(check_command)
 """
 
 from __future__ import annotations
@@ -17,15 +18,16 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from forcepool.collector.cli_support import EXIT_OK, err_console, exits_cleanly, out_console
+from forcepool.collector.cli_support import EXIT_OK, EXIT_POOL_ERROR, err_console, exits_cleanly, out_console
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.descriptions import describe, describe_from_csv, description_history
 from forcepool.datasets.export import FORMATS, export_pool
 from forcepool.datasets.import_pool import IMPORT_FORMATS, import_expforce_csv
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_check import check_pool, repair_pool
 from forcepool.protocols.errors import ConfigurationError
 
-__all__ = ["describe_command", "export_command", "import_command"]
+__all__ = ["check_command", "describe_command", "export_command", "import_command"]
 
 _PoolOption = typer.Option(Path("pool"), "--pool", help="The pool directory.")
 _JsonOption = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else there.")
@@ -103,7 +105,9 @@ def export_command(
     folds: Optional[int] = typer.Option(
         None, "--folds", min=2, help="Also write K-fold cross-validation splits (folds/fold-<k>.json)."
     ),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the fold shuffle (with --folds; default 0)."),
+    seed: Optional[int] = typer.Option(
+        None, "--seed", min=0, help="Seed of the fold shuffle (with --folds; default 0)."
+    ),
     allow_mixed_protocols: bool = typer.Option(
         False, "--allow-mixed-protocols", help="Export sessions measured under different protocol parameters "
         "together (the manifest lists each protocol with its objects).",
@@ -184,3 +188,42 @@ def import_command(
         err_console.print(f"{len(summary.without_image)} object(s) without an image: "
                           f"{_listing(summary.without_image)}", markup=False, highlight=False)
     return EXIT_OK
+
+
+@exits_cleanly
+def check_command(
+    pool: Path = _PoolOption,
+    repair: bool = typer.Option(
+        False, "--repair",
+        help="Commit the complete sessions left in staging and remove dead staging; committed sessions are never "
+        "changed.",
+    ),
+    json_output: bool = _JsonOption,
+) -> int:
+    """Check the pool: invalid sessions, missing or unreadable logs and images, and staging leftovers.
+
+    Exits 0 when nothing is wrong (after --repair: when nothing is left wrong), 5 otherwise.
+    """
+    repaired = repair_pool(pool) if repair else []
+    problems = check_pool(pool)
+    if json_output:
+        _print_json({
+            "pool": str(pool), "healthy": not problems,
+            "repaired": [{"kind": p.kind, "path": str(p.path), "done": done} for p, done in repaired],
+            "problems": [{"kind": p.kind, "path": str(p.path), "detail": p.detail, "repairable": p.repairable}
+                         for p in problems],
+        })
+    else:
+        for problem, done in repaired:
+            out_console.print(f"repaired {problem.kind}: {problem.path}: {done}", markup=False, highlight=False)
+        if problems:
+            table = Table(title=f"{len(problems)} problem{'' if len(problems) == 1 else 's'} in {pool}/")
+            for column in ("kind", "path", "what is wrong", "--repair"):
+                table.add_column(column, overflow="fold")
+            for problem in problems:
+                table.add_row(problem.kind, str(problem.path), problem.detail,
+                              "fixes it" if problem.repairable else "never touches it")
+            out_console.print(table)
+        else:
+            out_console.print(f"{pool}/: no problems", markup=False, highlight=False)
+    return EXIT_POOL_ERROR if problems else EXIT_OK

@@ -600,8 +600,6 @@ class TeleopMachine:
             assert isinstance(op.value, float)
             target_n = op.value
         target_n = round(target_n, 6)
-        if abs(target_n / step_n - round(target_n / step_n)) > 1e-6:
-            return Feedback(False, f"force {target_n:g}: targets are on the {step_n:g} N grid")
         if target_n < self.teleop.min_force_n - _EPS_N:
             return Feedback(False, f"force {target_n:g}: the minimum is {self.teleop.min_force_n:g} N")
         if target_n > self.max_target_n + _EPS_N:
@@ -612,6 +610,9 @@ class TeleopMachine:
                 f"margin {p.force_limit_margin_n:g} N (the gripper caps the force at the limit, so it could not "
                 "settle there), refused",
             )
+        # Checked after the range, so that a huge target (1e308) is refused rather than overflowing here.
+        if abs(target_n / step_n - round(target_n / step_n)) > 1e-6:
+            return Feedback(False, f"force {target_n:g}: targets are on the {step_n:g} N grid")
         self._hold.set_target(target_n, t_s)
         self._settle_reported = False
         return Feedback(True, f"holding the grasp force at {target_n:.2f} N")

@@ -209,17 +209,21 @@ def pending_command(pool: Path = PoolOption, json_output: bool = JsonOption) -> 
     count = len(pending)
     table = Table(title=f"{count} object{'' if count == 1 else 's'} in {pool}/ need{'s' if count == 1 else ''} "
                   "teleoperation")
-    for column in ("id", "category", "mass (g)", "failed", "reason", "since", "earlier F* (N)"):
+    for column in ("id", "category", "mass (g)", "failed", "reason", "since", "earlier F* (N)", "next"):
         table.add_column(column)
     for p in pending:
         table.add_row(
             p.object_id, p.category or "", f"{p.mass_g:g}" if p.mass_g is not None else "", p.failed_status or "",
             p.reason or "", f"{p.attempts_since} attempt(s)" if p.attempts_since else "",
-            f"{p.previous_f_star_n:.2f}" if p.previous_f_star_n is not None else "",
+            f"{p.previous_f_star_n:.2f}" if p.previous_f_star_n is not None else "", p.next_step,
         )
     out_console.print(table)
-    if pending:
-        out_console.print(f"measure one by hand: collect teleop --object {pending[0].object_id} --pool {pool}",
+    by_hand = [p for p in pending if p.status == "needs_teleop"]
+    if by_hand:
+        out_console.print(f"measure one by hand: collect teleop --object {by_hand[0].object_id} --pool {pool}",
+                          markup=False)
+    if len(by_hand) < len(pending):
+        out_console.print("a device failed on the others: check the rig (collect doctor), then collect run again",
                           markup=False)
     return EXIT_OK
 

@@ -48,7 +48,13 @@ CATEGORIES: tuple[str, ...] = ("fragile-light", "fragile-heavy", "cuboid", "cyli
 #: Shapes the simulation can build, with the number of sizes each takes.
 SHAPES: dict[str, int] = {"box": 3, "cylinder": 2, "sphere": 1}
 _SIZE_NAMES: dict[str, str] = {"box": "[x, y, z]", "cylinder": "[diameter, height]", "sphere": "[diameter]"}
-_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
+#: The physical ranges of what the pool holds about an object: every entry point (catalog, session, import)
+#: refuses a mass or a force outside them, so that no absurd value becomes a label or breaks a report.
+MAX_MASS_G = 100_000.0
+MAX_FORCE_N = 200.0
+#: An object id: a slug that is also a folder name in the pool, so it has a length that every file system takes.
+OBJECT_ID_MAX_CHARS = 64
+OBJECT_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_-]{0,%d}$" % (OBJECT_ID_MAX_CHARS - 1))
 _REQUIRED = ("id", "name", "category", "mass_g", "shape", "size_mm", "friction")
 _OPTIONAL = ("description", "crush_force_n", "rgba")
 _DEFAULT_RGBA: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
@@ -191,8 +197,9 @@ def _parse_object(source: str, index: int, table: Any) -> CatalogObject:
             raise _fail(source, where, f"missing field {field!r}")
 
     object_id = _string(source, where, "id", table["id"])
-    if not _ID_RE.match(object_id):
-        raise _fail(source, where, "field 'id' must be a slug of lower-case letters, digits, '_' and '-'")
+    if not OBJECT_ID_RE.match(object_id):
+        raise _fail(source, where, "field 'id' must be a slug of lower-case letters, digits, '_' and '-', "
+                                   f"at most {OBJECT_ID_MAX_CHARS} characters")
     name = _string(source, where, "name", table["name"]).strip()
     if not name:
         raise _fail(source, where, "field 'name' must not be empty")
@@ -200,6 +207,8 @@ def _parse_object(source: str, index: int, table: Any) -> CatalogObject:
     if category not in CATEGORIES:
         raise _fail(source, where, f"field 'category' must be one of {', '.join(CATEGORIES)}; got {category!r}")
     mass_g = _positive(source, where, "mass_g", table["mass_g"])
+    if mass_g > MAX_MASS_G:
+        raise _fail(source, where, f"field 'mass_g' must be at most {MAX_MASS_G:g} g, got {mass_g:g}")
     shape = _string(source, where, "shape", table["shape"])
     if shape not in SHAPES:
         raise _fail(source, where, f"field 'shape' must be one of {', '.join(SHAPES)}; got {shape!r}")

@@ -179,12 +179,34 @@ def _few(ids: Sequence[str], n: int = 4) -> str:
     return shown + (f" and {len(ids) - n} more" if len(ids) > n else "")
 
 
-def _is_our_export(directory: Path) -> bool:
+def _our_manifest(directory: Path) -> dict[str, Any] | None:
     try:
         manifest = json.loads((directory / MANIFEST_NAME).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return False
-    return isinstance(manifest, dict) and manifest.get("generator") == GENERATOR
+        return None
+    return manifest if isinstance(manifest, dict) and manifest.get("generator") == GENERATOR else None
+
+
+def _tree(directory: Path) -> list[str]:
+    """Every file and folder under directory, as sorted paths relative to it (folders end with /)."""
+    entries = []
+    for path in sorted(directory.rglob("*")):
+        relative = path.relative_to(directory).as_posix()
+        entries.append(relative + "/" if path.is_dir() and not path.is_symlink() else relative)
+    return entries
+
+
+def _first_stray(out: Path, manifest: dict[str, Any]) -> str | None:
+    """The first file or folder in a previous export that its manifest does not list (None when there is none)."""
+    files = manifest.get("files")
+    if not isinstance(files, list):
+        return MANIFEST_NAME + " (an older export that does not list its files)"
+    listed = {str(f) for f in files}
+    folders = {parent.as_posix() + "/" for f in listed for parent in Path(f).parents if parent != Path(".")}
+    for entry in _tree(out):
+        if entry not in listed and entry not in folders:
+            return entry
+    return None
 
 
 def _check_out(out: Path) -> bool:
@@ -203,7 +225,15 @@ def _check_out_contents(out: Path) -> bool:
         raise ConfigurationError(f"--out {out} is a file, not a directory")
     if not any(out.iterdir()):
         return False
-    if _is_our_export(out):
+    manifest = _our_manifest(out)
+    if manifest is not None:
+        # Replacing an export removes only what it wrote itself, as its manifest lists.
+        stray = _first_stray(out, manifest)
+        if stray is not None:
+            raise ConfigurationError(
+                f"--out {out} holds {stray}, which the export there did not write: refusing to replace it",
+                hint="move it out of the way, or give another --out",
+            )
         return True
     raise ConfigurationError(
         f"--out {out} is not empty and holds no forcepool export (no {MANIFEST_NAME} of ours): refusing to write "
@@ -334,6 +364,8 @@ def export_pool(
             "folds": {"k": folds, "seed": seed, "files": summary.folds,
                       "not_exported": summary.left_out_no_image} if folds is not None else None,
             "sessions": {r["id"]: r["session_id"] for r in rows if r["id"] in summary.exported},
+            # Every file of the export: a later export into the same folder replaces these and nothing else.
+            "files": sorted([entry for entry in _tree(tmp) if not entry.endswith("/")] + [MANIFEST_NAME]),
         }
         (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
         fsync_tree(tmp)

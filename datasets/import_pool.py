@@ -25,9 +25,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from forcepool.datasets.catalog import Catalog, load_catalog
+from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_MAX_CHARS, Catalog, load_catalog
 from forcepool.datasets.csv_rows import read_csv_table
-from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBuilder
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBuilder, pool_lock
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -125,7 +125,7 @@ class ImportSummary:
 
 
 def _slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "_", text.casefold()).strip("_")
+    return re.sub(r"[^a-z0-9]+", "_", text.casefold()).strip("_")[:OBJECT_ID_MAX_CHARS].rstrip("_")
 
 
 def _normal(text: str) -> str:
@@ -158,13 +158,15 @@ def _check_row(values: dict[str, str], images_dir: Path, catalog: Catalog,
     if not name:
         raise ValueError("Object is empty")
     mass_g = _number(values["Mass"].strip(), "Mass", "g")
-    if mass_g <= 0:
-        raise ValueError(f"Mass must be > 0 g, got {values['Mass'].strip()}")
+    if not 0 < mass_g <= MAX_MASS_G:
+        raise ValueError(f"Mass must be > 0 g and at most {MAX_MASS_G:g} g, got {values['Mass'].strip()}")
     force_n = _number(values["Gripping Force"].strip(), "Gripping Force", "N")
     if force_n < 0:
         raise ValueError(f"Gripping Force is negative ({force_n:g} N)")
     if force_n == 0:
         raise ValueError("Gripping Force must be > 0 N (F* is at least one 0.25 N step)")
+    if force_n > MAX_FORCE_N:
+        raise ValueError(f"Gripping Force must be at most {MAX_FORCE_N:g} N, got {force_n:g} N")
     steps = force_n / FORCE_STEP_N
     if abs(steps - round(steps)) > 1e-6:
         raise ValueError(f"Gripping Force {force_n:g} N is not a multiple of {FORCE_STEP_N:g} N")
@@ -293,50 +295,53 @@ def import_expforce_csv(
     pool = Pool(Path(pool_root))
     summary = ImportSummary(file=csv_path.absolute(), skipped=bad)
     sha256 = _sha256(csv_path)
-    done = _already_imported(pool, sha256)
-    todo = []
-    for row in good:
-        if row.line in done:
-            summary.already_imported.append((row.line, done[row.line]))
-        else:
-            todo.append(row)
+    # One import at a time: the duplicate check and the commits must not interleave with another import's.
+    with pool_lock(pool.root):
+        done = _already_imported(pool, sha256)
+        todo = []
+        for row in good:
+            if row.line in done:
+                summary.already_imported.append((row.line, done[row.line]))
+            else:
+                todo.append(row)
 
-    now = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-    staged: list[tuple[ImportRow, SessionBuilder, dict[str, Any]]] = []
-    try:
-        for row in todo:  # stage every session (images copied) before committing any
-            builder = pool.begin_session(row.object_id)
-            staged.append((row, builder, {}))
-            image: str | None = None
-            if row.image is not None:
-                (builder.root / "images").mkdir()
-                target = builder.root / "images" / f"object{row.image.suffix.lower()}"
-                shutil.copyfile(row.image, target)
-                image = target.relative_to(builder.root).as_posix()
-            staged[-1][2].update({
-                "object": _snapshot(row, catalog), "protocol": dict(IMPORTED_PROTOCOL), "rig": {"name": "unknown"},
-                "seed": 0, "started_at": now, "ended_at": now, "source": IMPORTED_SOURCE, "status": "measured",
-                "f_star_n": row.f_star_n, "failure_reason": None, "trials": [], "image": image,
-                "imported_from": {"format": "expforce-csv", "file": str(csv_path.absolute()), "sha256": sha256,
-                                  "line": row.line, "object": row.object_name,
-                                  "image": None if row.image is None else str(row.image),
-                                  "catalog_match": row.catalog_match},
-            })
-    except (OSError, PoolError) as exc:
-        for _row, builder, _record in staged:
-            shutil.rmtree(builder.staging_dir, ignore_errors=True)
-        raise PoolError(f"{pool.root}: cannot stage the import, nothing imported: {exc}") from None
-    for position, (row, builder, record) in enumerate(staged):
+        now = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+        staged: list[tuple[ImportRow, SessionBuilder, dict[str, Any]]] = []
         try:
-            summary.imported.append((row.object_id, builder.commit(record)))
-        except PoolError as exc:
-            for _row, left, _record in staged[position:]:
-                shutil.rmtree(left.staging_dir, ignore_errors=True)
-            raise PoolError(f"{exc}; {position} of {len(staged)} row(s) were imported before it",
-                            hint="fix the cause and run the same import again: the rows already imported from "
-                                 "this file are not imported twice") from None
-        if row.image is None:
-            summary.without_image.append(row.object_id)
-        if row.catalog_match is None:
-            summary.unknown_category.append(row.object_id)
+            for row in todo:  # stage every session (images copied) before committing any
+                builder = pool.begin_session(row.object_id)
+                staged.append((row, builder, {}))
+                image: str | None = None
+                if row.image is not None:
+                    (builder.root / "images").mkdir()
+                    target = builder.root / "images" / f"object{row.image.suffix.lower()}"
+                    shutil.copyfile(row.image, target)
+                    image = target.relative_to(builder.root).as_posix()
+                staged[-1][2].update({
+                    "object": _snapshot(row, catalog), "protocol": dict(IMPORTED_PROTOCOL),
+                    "rig": {"name": "unknown"}, "seed": 0, "started_at": now, "ended_at": now,
+                    "source": IMPORTED_SOURCE, "status": "measured",
+                    "f_star_n": row.f_star_n, "failure_reason": None, "trials": [], "image": image,
+                    "imported_from": {"format": "expforce-csv", "file": str(csv_path.absolute()),
+                                      "sha256": sha256, "line": row.line, "object": row.object_name,
+                                      "image": None if row.image is None else str(row.image),
+                                      "catalog_match": row.catalog_match},
+                })
+        except (OSError, PoolError) as exc:
+            for _row, builder, _record in staged:
+                shutil.rmtree(builder.staging_dir, ignore_errors=True)
+            raise PoolError(f"{pool.root}: cannot stage the import, nothing imported: {exc}") from None
+        for position, (row, builder, record) in enumerate(staged):
+            try:
+                summary.imported.append((row.object_id, builder.commit(record)))
+            except PoolError as exc:
+                for _row, left, _record in staged[position:]:
+                    shutil.rmtree(left.staging_dir, ignore_errors=True)
+                raise PoolError(f"{exc}; {position} of {len(staged)} row(s) were imported before it",
+                                hint="fix the cause and run the same import again: the rows already imported "
+                                     "from this file are not imported twice") from None
+            if row.image is None:
+                summary.without_image.append(row.object_id)
+            if row.catalog_match is None:
+                summary.unknown_category.append(row.object_id)
     return summary

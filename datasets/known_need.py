@@ -2,11 +2,9 @@
 interval, away from both levels. For checking labels on the simulation (the label acceptance test and
 benchmarks/label_agreement.py): the right F* is the smallest 0.25 N level at or above the need.
 
-The ranges are those of a tabletop pool (masses 1 g to 1.5 kg, friction 0.04 to 3). Two limits of the simulation
-(measured, not yet fixed) bound them: a cylinder with friction below about 0.1 tilts a little as its rim leaves the
-table and then holds only a few per cent above m g / mu (one at mu 0.064 and 2.40 N held at 2.75 N, not 2.5 N), so
-cylinders have friction of at least 0.1 (boxes and spheres cover the low frictions); and no need is above 6 N, since
-the simulated friction holds up to 0.5 % above m g / mu on heavy boxes (forcepool.sim.settings), 0.03 N at 6 N.
+The ranges are those of a tabletop pool (masses 1 g to 1.5 kg, friction 0.04 to 3). No need is above 6 N: the
+simulated friction holds up to 0.5 % above m g / mu on heavy boxes (forcepool.sim.settings), 0.03 N at 6 N, so a
+need placed 0.03 N under a higher level could read one step high.
 """
 
 from __future__ import annotations
@@ -23,12 +21,9 @@ STEP_N = 0.25
 CLEARANCE_N = 0.03
 MASS_RANGE_G = (1.0, 1500.0)
 FRICTION_RANGE = (0.04, 3.0)
-#: Per shape: the highest need in N and the lowest friction (see the module docstring).
-SHAPE_LIMITS: dict[str, tuple[float, float]] = {
-    "sphere": (6.0, FRICTION_RANGE[0]),
-    "cylinder": (6.0, 0.1),
-    "box": (6.0, FRICTION_RANGE[0]),
-}
+#: The highest need drawn, in N (see the module docstring).
+MAX_NEED_N = 6.0
+SHAPES = ("sphere", "cylinder", "box")
 
 
 @dataclass(frozen=True)
@@ -48,13 +43,13 @@ def known_need_objects(per_shape: int = 21, seed: int = 8) -> list[KnownNeedObje
     """per_shape spheres, cylinders and boxes with random sizes, masses, frictions and needs, drawn from seed."""
     rng = random.Random(seed)
     out = []
-    for shape, (max_need_n, min_friction) in SHAPE_LIMITS.items():
+    for shape in SHAPES:
         for i in range(per_shape):
-            level = rng.randint(1, round(max_need_n / STEP_N))
+            level = rng.randint(1, round(MAX_NEED_N / STEP_N))
             low_n = (level - 1) * STEP_N + (CLEARANCE_N if level > 1 else 0.005)
             need_n = rng.uniform(low_n, level * STEP_N - CLEARANCE_N)
             # The masses that give this need with a friction in range, drawn log-uniformly.
-            lo_g = max(MASS_RANGE_G[0], need_n * min_friction / GRAVITY_M_S2 * 1000.0)
+            lo_g = max(MASS_RANGE_G[0], need_n * FRICTION_RANGE[0] / GRAVITY_M_S2 * 1000.0)
             hi_g = min(MASS_RANGE_G[1], need_n * FRICTION_RANGE[1] / GRAVITY_M_S2 * 1000.0)
             mass_g = math.exp(rng.uniform(math.log(lo_g), math.log(hi_g)))
             friction = mass_g / 1000.0 * GRAVITY_M_S2 / need_n

@@ -21,11 +21,12 @@ session-level ``image`` key (a path relative to the session directory, or null).
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import logging
 import math
 import os
-import re
 import secrets
 import threading
 from collections.abc import Mapping
@@ -33,12 +34,13 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Iterator
 
 if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
     import pandas as pd
 
 from forcepool.datasets._json import json_default
+from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_RE
 from forcepool.protocols.errors import PoolError
 
 __all__ = [
@@ -50,6 +52,7 @@ __all__ = [
     "SessionRecord",
     "TrialRecord",
     "commit_directory",
+    "pool_lock",
     "fsync_path",
     "fsync_tree",
     "load_pool_table",
@@ -65,13 +68,12 @@ SESSION_FILE = "session.json"
 STAGING_DIR = ".staging"
 OBJECTS_DIR = "objects"
 SESSIONS_DIR = "sessions"
-SESSION_STATUSES = ("measured", "needs_teleop", "aborted")
+SESSION_STATUSES = ("measured", "needs_teleop", "device_fault", "aborted")
 #: The source of sessions brought in from a published pool: no trials, no logs, an optional session-level image.
 IMPORTED_SOURCE = "imported"
 POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n", "f_star_verified",
                       "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
 _RESERVED_KEYS = ("session_id", "format_version")
-_OBJECT_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 _RECORD_KEYS: dict[str, tuple[type, ...]] = {
     "object": (dict,), "protocol": (dict,), "rig": (dict,), "seed": (int,), "started_at": (str,),
     "ended_at": (str,), "source": (str,), "status": (str,), "f_star_n": (float, int, type(None)),
@@ -121,10 +123,12 @@ def _check_time(where: str, key: str, value: str) -> datetime:
     return parsed
 
 
-def validate_record(record: Mapping[str, Any], where: str = "session record") -> None:
+def validate_record(record: Mapping[str, Any], where: str = "session record", *, check_paths: bool = True) -> None:
     """Check a session record's required keys and their types; raise PoolError naming the key otherwise.
 
-    Paths (trials' ``image`` and ``log``) are checked for type only here.
+    Paths (trials' ``image`` and ``log``, an imported session's ``image``, verification lifts' ``log``) must be
+    relative and stay inside the session directory (no ``..``); :meth:`Pool.sessions` also checks that they do
+    not lead out of it through a link.
     """
     if not isinstance(record, Mapping):
         raise PoolError(f"{where}: must be a dict, got {type(record).__name__}")
@@ -146,8 +150,13 @@ def validate_record(record: Mapping[str, Any], where: str = "session record") ->
         raise PoolError(f"{where}: 'source' must not be empty")
     if record["status"] == "measured" and record["f_star_n"] is None:
         raise PoolError(f"{where}: a 'measured' session needs 'f_star_n'")
-    if record["f_star_n"] is not None and record["f_star_n"] < 0:
-        raise PoolError(f"{where}: 'f_star_n' must be >= 0, got {record['f_star_n']!r}")
+    f_star_n = record["f_star_n"]
+    if f_star_n is not None and not (math.isfinite(f_star_n) and 0 <= f_star_n <= MAX_FORCE_N):
+        raise PoolError(f"{where}: 'f_star_n' must be a number of newtons in [0, {MAX_FORCE_N:g}], got {f_star_n!r}")
+    mass_g = record["object"].get("mass_g")
+    if mass_g is not None and (isinstance(mass_g, bool) or not isinstance(mass_g, (int, float))
+                               or not (math.isfinite(mass_g) and 0 < mass_g <= MAX_MASS_G)):
+        raise PoolError(f"{where}: 'object.mass_g' must be a number of grams in (0, {MAX_MASS_G:g}], got {mass_g!r}")
     if "image" in record:
         if record["source"] != IMPORTED_SOURCE:
             raise PoolError(f"{where}: only {IMPORTED_SOURCE!r} sessions have a session-level 'image'; "
@@ -167,6 +176,68 @@ def validate_record(record: Mapping[str, Any], where: str = "session record") ->
         if trial["index"] in seen:
             raise PoolError(f"{trial_where}: duplicate trial index {trial['index']}")
         seen.add(trial["index"])
+    for where_path, key, value in _record_paths(record, where) if check_paths else []:
+        if value is None and key == "image":
+            continue
+        if not isinstance(value, str) or not value or Path(value).is_absolute() or ".." in Path(value).parts:
+            raise PoolError(f"{where_path}: {key!r} must be a path inside the session directory, got {value!r}")
+
+
+def _record_paths(record: Mapping[str, Any], where: str) -> list[tuple[str, str, Any]]:
+    """Every path a session record holds: (where, key, value)."""
+    paths: list[tuple[str, str, Any]] = []
+    if "image" in record:
+        paths.append((where, "image", record["image"]))
+    for position, trial in enumerate(record["trials"]):
+        paths += [(f"{where}: trials[{position}]", "image", trial["image"]),
+                  (f"{where}: trials[{position}]", "log", trial["log"])]
+    verification = record.get("verification")
+    if isinstance(verification, Mapping):
+        lifts = verification.get("lifts")
+        if not isinstance(lifts, list) or not all(isinstance(lift, Mapping) for lift in lifts):
+            raise PoolError(f"{where}: 'verification.lifts' must be a list of lifts")
+        paths += [(f"{where}: verification.lifts[{i}]", "log", lift.get("log")) for i, lift in enumerate(lifts)]
+    return paths
+
+
+LOCK_FILE = ".lock"
+_locks: dict[Path, tuple[threading.RLock, list[Any]]] = {}
+_locks_guard = threading.Lock()
+
+
+@contextlib.contextmanager
+def pool_lock(root: Path) -> Iterator[None]:
+    """Hold the pool's writer lock (an exclusive ``fcntl.flock`` on ``<root>/.lock``) for the block.
+
+    Every writer takes it around what must not interleave with another process's write: a session's commit, an
+    import from its duplicate check to its last commit, a description batch, a grasp check's commit. It is
+    re-entrant within a process (an import commits its sessions while holding it) and released if the process
+    dies. Readers never take it: every write is still atomic on its own.
+    """
+    root = Path(root).absolute()
+    with _locks_guard:
+        thread_lock, state = _locks.setdefault(root, (threading.RLock(), []))
+    with thread_lock:
+        if state:
+            state.append(None)
+            try:
+                yield
+            finally:
+                state.pop()
+            return
+        root.mkdir(parents=True, exist_ok=True)
+        try:
+            handle = open(root / LOCK_FILE, "a+b")  # noqa: SIM115 - held for the block, closed below
+        except OSError as exc:
+            raise PoolError(f"{root / LOCK_FILE}: cannot open the pool's lock file: {exc}") from None
+        state.append(handle)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            yield
+        finally:
+            state.pop()
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
 
 
 def fsync_path(path: Path, directory: bool = False) -> None:
@@ -244,7 +315,8 @@ class SessionRecord:
 
     @property
     def status(self) -> str:
-        """"measured", "needs_teleop" or "aborted"."""
+        """"measured", "needs_teleop", "device_fault" (a device failed: check the rig, then measure again) or
+        "aborted"."""
         return str(self.record["status"])
 
     @property
@@ -338,7 +410,7 @@ class SessionBuilder:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        if exc is not None:
+        if exc is not None and self._committed is None:
             logger.warning("session %s of %r failed (%s: %s); its files stay in %s", self.session_id,
                            self.object_id, exc_type.__name__ if exc_type else "error", exc, self.staging_dir)
         elif self._committed is None:
@@ -406,7 +478,7 @@ class SessionBuilder:
                             t[key] = str(t[key])
         if isinstance(out.get("image"), Path):
             out["image"] = str(out["image"])
-        validate_record(out, where)
+        validate_record(out, where, check_paths=False)  # the paths are made relative and checked below
         if out["object"]["id"] != self.object_id:
             raise PoolError(f"{where}: record's object id {out['object']['id']!r} is not the session's")
         for position, trial in enumerate(out["trials"]):
@@ -430,16 +502,17 @@ class SessionBuilder:
         except (TypeError, ValueError) as exc:
             raise PoolError(f"{where}: record cannot be stored as JSON: {exc}") from None
 
-        if self.final_dir.exists():
-            raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
-        try:
-            tmp = self.staging_dir / (SESSION_FILE + ".tmp")
-            with open(tmp, "w", encoding="utf-8") as handle:
-                handle.write(text + "\n")
-            os.replace(tmp, self.staging_dir / SESSION_FILE)
-            commit_directory(self.staging_dir, self.final_dir, "session")  # fsyncs session.json with the rest
-        except OSError as exc:
-            raise PoolError(f"{where}: cannot commit the session: {exc}") from None
+        with pool_lock(self.pool.root):
+            if self.final_dir.exists():
+                raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
+            try:
+                tmp = self.staging_dir / (SESSION_FILE + ".tmp")
+                with open(tmp, "w", encoding="utf-8") as handle:
+                    handle.write(text + "\n")
+                os.replace(tmp, self.staging_dir / SESSION_FILE)
+                commit_directory(self.staging_dir, self.final_dir, "session")  # fsyncs session.json with the rest
+            except OSError as exc:
+                raise PoolError(f"{where}: cannot commit the session: {exc}") from None
         self._committed = self.final_dir
         logger.info("committed session %s of %r to %s", self.session_id, self.object_id, self.final_dir)
         return self.final_dir
@@ -465,7 +538,7 @@ class Pool:
 
     def begin_session(self, object_id: str) -> SessionBuilder:
         """Start writing a new session of object_id in staging; returns a SessionBuilder (a context manager)."""
-        if not isinstance(object_id, str) or not _OBJECT_ID_RE.match(object_id):
+        if not isinstance(object_id, str) or not OBJECT_ID_RE.match(object_id):
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
         self._check_root()
@@ -478,7 +551,7 @@ class Pool:
         if not objects.is_dir():
             return []
         return sorted(p.name for p in _list_dir(objects)
-                      if _OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name))
+                      if OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name))
 
     def _session_dirs(self, object_id: str) -> list[Path]:
         sessions = self.root / OBJECTS_DIR / object_id / SESSIONS_DIR
@@ -486,8 +559,14 @@ class Pool:
             return []
         return sorted(p for p in _list_dir(sessions) if p.is_dir() and not p.name.startswith("."))
 
+    def load_session(self, object_id: str, directory: Path) -> SessionRecord:
+        """The committed session in directory (of object_id), validated; PoolError naming its file otherwise."""
+        return self._load(object_id, directory)
+
     def _load(self, object_id: str, directory: Path) -> SessionRecord:
         path = directory / SESSION_FILE
+        if path.exists() and not path.is_file():  # a FIFO or a device would block every reader
+            raise PoolError(f"{path}: not a regular file; the session directory is not a committed session")
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
@@ -511,6 +590,10 @@ class Pool:
             raise PoolError(f"{path}: session_id {record.get('session_id')!r} does not match its directory")
         if record["object"]["id"] != object_id:
             raise PoolError(f"{path}: object id {record['object']['id']!r} does not match its directory")
+        root = directory.resolve()
+        for where, key, value in _record_paths(record, str(path)):
+            if isinstance(value, str) and not (directory / value).resolve().is_relative_to(root):
+                raise PoolError(f"{where}: {key!r} {value!r} leads out of the session directory")
         return SessionRecord(session_id=directory.name, object_id=object_id, dir=directory, record=record)
 
     def sessions(self, object_id: str | None = None) -> list[SessionRecord]:
@@ -518,7 +601,7 @@ class Pool:
 
         Raises PoolError naming the file for a corrupt session.json.
         """
-        if object_id is not None and (not isinstance(object_id, str) or not _OBJECT_ID_RE.match(object_id)):
+        if object_id is not None and (not isinstance(object_id, str) or not OBJECT_ID_RE.match(object_id)):
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
         ids = self.object_ids() if object_id is None else [object_id]
@@ -540,7 +623,7 @@ class Pool:
         staging = self.root / STAGING_DIR
         if not staging.is_dir():
             return []
-        return sorted(p for p in staging.iterdir() if p.is_dir())
+        return sorted(p for p in _list_dir(staging) if p.is_dir())
 
 
 def load_pool_table(root: Path) -> pd.DataFrame:

@@ -134,6 +134,9 @@ def encode_png(rgb: np.ndarray) -> bytes:
     return png.tobytes()
 
 
+#: The MCAP chunk size of a trial log, in bytes (see TrialLogWriter).
+CHUNK_BYTES = 64 * 1024
+
 class TrialLogWriter:
     """Writes one trial's MCAP log (zstd chunks). A context manager; close() finishes the file.
 
@@ -165,7 +168,9 @@ class TrialLogWriter:
             self._stream: IO[bytes] = open(self.path, "wb")
         except OSError as exc:
             raise PoolError(f"{self.path}: cannot create trial log: {exc}") from None
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        # 64 KB chunks (mcap's default is 1 MB) reach the disk about every second of a trial's data, so a full
+        # disk shows within a second or two, not after ten.
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD, chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library="forcepool")
         self._channels: dict[str, int] = {}
         for topic, (schema_name, schema) in _JSON_SCHEMAS.items():

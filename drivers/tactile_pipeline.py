@@ -606,7 +606,9 @@ class StreamingTactileSensor(TactileSensor):
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
         self._last_error = ""
-        self._last_sample_wall_s: float | None = None
+        # When the last valid sample came, on the driver's clock: wall time on hardware (a real stall), the rig's
+        # simulated time on the emulated rig (so a busy host, which slows the simulation too, is never a stall).
+        self._last_sample_s: float | None = None
         self._valid = 0
         self._dropped = 0
         self._closed = False
@@ -650,7 +652,7 @@ class StreamingTactileSensor(TactileSensor):
         with self._condition:
             if len(rows):
                 self.pipeline.push_many(t_s, np.asarray(rows, dtype=float))
-                self._last_sample_wall_s = time.monotonic()
+                self._last_sample_s = t_s
             self._valid += valid
             self._dropped += dropped
             self._condition.notify_all()
@@ -694,9 +696,9 @@ class StreamingTactileSensor(TactileSensor):
 
     def _check_fresh(self) -> None:
         self._check_error()
-        if self._last_sample_wall_s is None:
+        if self._last_sample_s is None:
             raise DeviceTimeoutError(f"{self.what}: no sample received yet", hint=self.stale_hint)
-        age_s = time.monotonic() - self._last_sample_wall_s
+        age_s = self._clock() - self._last_sample_s
         if age_s > self.stale_timeout_s:
             raise DeviceTimeoutError(
                 f"{self.what}: the stream stalled (no valid sample for {age_s * 1000:.0f} ms)", hint=self.stale_hint

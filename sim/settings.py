@@ -7,6 +7,7 @@ newtons per metre, ``_mm_s`` millimetres per second, ``_px`` pixels, ``_deg`` de
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,6 +80,15 @@ class SimSettings:
     camera_far_mm: float = 2000.0
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            wanted = int if f.type in (int, "int") else float
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
+                    wanted is int and not isinstance(value, int)):
+                raise ConfigurationError(
+                    f"invalid sim settings: {f.name} must be a finite {'whole number' if wanted is int else 'number'}"
+                    f", got {value!r}"
+                )
         problems = []
         positive = (
             "time_step_s", "pad_stiffness_n_per_m", "pad_mass_kg", "pad_contact_stiffness", "open_gap_mm",

@@ -414,7 +414,7 @@ class SimWorld:
         self.measured_height_mm = self._q_carriage * 1e3
         if self.object_id is not None:
             vz = pb.getBaseVelocity(self.object_id, c)[0][2]
-            rel = abs(vz - carriage_vel) * 1e3
+            rel = (vz - carriage_vel) * 1e3
         else:
             rel = 0.0
         i = self._rel_index
@@ -457,8 +457,13 @@ class SimWorld:
         return self._pad_forces
 
     def relative_speed_mm_s(self) -> float:
-        """The object's vertical speed relative to the pads, averaged over the slip window."""
-        return sum(self._rel_speeds) / self._slip_n
+        """How fast the object slides along the pads: its vertical displacement relative to them over the slip
+        window, divided by the window (mm/s, unsigned).
+
+        The signed velocities are averaged before the magnitude is taken, so an object that rocks in the grasp
+        (a cylinder's base leaving the table jolts it) is not a slip; one that slides is, at its sliding speed.
+        """
+        return abs(sum(self._rel_speeds)) / self._slip_n
 
     def object_position_mm(self) -> tuple[float, float, float]:
         """The object's centre now (x, y, z above the table top); zeros when there is no object."""

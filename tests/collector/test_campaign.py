@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -118,10 +119,16 @@ def test_a_device_fault_ends_the_trial_safely_and_is_recorded(tmp_path: Path, mu
         rig.tactile.read = failing_read  # a fault injected at the device boundary
         result = run_campaign(rig, mustard, ProtocolParams(), pool, seed=0)
         assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.5)
-    assert result.status == CampaignStatus.NEEDS_TELEOP
+    # A device fault is its own status: the rig needs a look, not the object teleoperation.
+    assert result.status == CampaignStatus.DEVICE_FAULT
     assert [t.status for t in result.trials] == ["device_fault"]
     assert "overload" in result.failure_reason
     assert pool.sessions("mustard")[0].record["failure_reason"] == result.failure_reason
+    # pool pending lists it with what to do about it: check the rig, not teleoperate.
+    from forcepool.collector.pending import pending_objects
+
+    [pending] = pending_objects(pool)
+    assert pending.status == "device_fault" and "collect doctor" in pending.next_step
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
@@ -139,8 +146,10 @@ def test_a_stop_signal_to_collect_run_lowers_opens_exits_130_and_records_the_ses
         time.sleep(0.02)
     time.sleep(0.5)
     proc.send_signal(sig)
-    _, stderr = proc.communicate(timeout=120)
+    stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
+    # --json still prints what was recorded.
+    assert json.loads(stdout)["status"] == "aborted"
     assert "interrupted" in stderr and "Traceback" not in stderr
     [session] = Pool(tmp_path / "pool").sessions("mustard")
     assert session.status == "aborted"
@@ -251,3 +260,64 @@ def test_a_dead_log_writer_mid_lift_lowers_opens_and_commits_the_trials_before_i
     assert read_trial_log(session.trials[0].log_path).complete
     assert not (session.dir / "logs" / "trial-2.mcap").exists()
     assert not any((tmp_path / "pool" / ".staging").iterdir())
+
+
+def test_a_second_ctrl_c_while_a_trial_log_closes_keeps_that_trial(
+    tmp_path: Path, mustard, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    from forcepool.collector.log_worker import LogWorker
+
+    real_wait = LogWorker.wait_closed
+    calls = {"n": 0}
+
+    def interrupted_wait(self: LogWorker, path: Path) -> None:
+        calls["n"] += 1
+        if calls["n"] == 1:  # the Ctrl-C lands while the first trial's log is being finished
+            raise KeyboardInterrupt
+        real_wait(self, path)
+
+    monkeypatch.setattr(LogWorker, "wait_closed", interrupted_wait)
+    pool = Pool(tmp_path / "pool")
+    with open_rig("sim", seed=0) as rig, pytest.raises(KeyboardInterrupt):
+        run_campaign(rig, mustard, ProtocolParams(), pool, seed=0)
+    [session] = pool.sessions("mustard")
+    assert session.status == "aborted"
+    [trial] = session.trials
+    assert trial.status == "measured" and read_trial_log(trial.log_path).complete
+    assert "stay in" not in caplog.text
+
+
+def test_a_full_disk_mid_trial_stops_it_in_order_within_2_s_and_names_the_cause(
+    tmp_path: Path, mustard, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from forcepool.datasets.pool import SessionBuilder
+
+    real_log_path = SessionBuilder.log_path
+
+    def log_path_on_a_full_disk(self: SessionBuilder, trial_index: int) -> Path:
+        path = real_log_path(self, trial_index)
+        if trial_index == 2:  # every write to /dev/full fails with ENOSPC, as on a full disk
+            path.symlink_to("/dev/full")
+        return path
+
+    monkeypatch.setattr(SessionBuilder, "log_path", log_path_on_a_full_disk)
+    pool = Pool(tmp_path / "pool")
+    times: dict[str, float] = {}
+
+    def watch(obs: Observation, machine: TrialMachine) -> None:
+        if trial_index["n"] == 2:
+            times.setdefault("start", obs.t_s)
+            if machine.state in (State.LOWERING, State.RELEASING):
+                times.setdefault("stopping", obs.t_s)
+
+    trial_index = {"n": 0}
+    with open_rig("sim", seed=0) as rig:
+        with pytest.raises(PoolError, match="No space left on device") as caught:
+            run_campaign(rig, mustard, ProtocolParams(), pool, seed=0, on_step=watch,
+                         on_trial_start=lambda index: trial_index.update(n=index))
+        assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.5)
+        assert rig.gripper.read_gap_mm() >= rig.gripper.open_gap_mm - 1.0
+    assert "trial-2.mcap" in str(caught.value)
+    assert times["stopping"] - times["start"] < 2.0, times
+    [session] = pool.sessions("mustard")
+    assert session.status == "aborted" and [t.index for t in session.trials] == [1]

@@ -174,3 +174,33 @@ def test_a_protocol_file_may_lower_the_force_limit(tmp_path: Path) -> None:
     session = json.loads((Path(out["session"]) / "session.json").read_text())
     assert session["protocol"]["force_limit_n"] == 5.0
     assert out["status"] == "needs_teleop" and "force_limit" in out["failure_reason"]
+
+
+def test_bad_values_are_refused_before_the_rig_opens(tmp_path: Path) -> None:
+    """Values that once ran the whole campaign and then failed at commit (or with a traceback) stop at the start."""
+    long_id = tmp_path / "catalog.toml"
+    long_id.write_text(
+        '[[object]]\nid = "' + "a" * 304 + '"\nname = "long"\ncategory = "cuboid"\nmass_g = 100.0\n'
+        'shape = "box"\nsize_mm = [50.0, 50.0, 80.0]\nfriction = 0.5\n'
+    )
+    noisy = tmp_path / "rig.toml"
+    noisy.write_text('rig = "sim"\n[settings]\nforce_noise_n = nan\n')
+    typed = tmp_path / "typed.toml"
+    typed.write_text('rig = "sim"\n[settings]\ntime_step_s = "x"\n')
+    cases = [
+        (["run", "--object", "a" * 304, "--catalog", str(long_id)], "at most 64 characters"),
+        (["run", "--object", "mustard", "--rig", str(noisy)], "force_noise_n"),
+        (["run", "--object", "mustard", "--rig", str(typed)], "time_step_s"),
+    ]
+    for args, expected in cases:
+        done = collect(*args, cwd=tmp_path)
+        assert done.returncode == 2, (args, done.stderr)
+        [message] = done.stderr.strip().splitlines()
+        assert expected in message and "Traceback" not in done.stderr
+        assert not (tmp_path / "pool").exists()
+
+
+@pytest.mark.parametrize("command", [["run", "--object", "mustard"], ["doctor"], ["evaluate", "--baseline", "median"]])
+def test_a_negative_seed_is_a_usage_error_not_a_traceback(tmp_path: Path, command: list[str]) -> None:
+    done = collect(*command, "--seed", "-1", cwd=tmp_path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr and "--seed" in done.stderr

@@ -4,8 +4,7 @@ Sixty-three objects (forcepool.datasets.known_need), a third each sphere, cylind
 friction 0.04 to 3, each with its Coulomb need m g / mu at a random point strictly inside a 0.25 N interval and
 never within 0.03 N of a level, so the right label is known. Each is a whole campaign through the collector (three
 trials, the paper's rounding, then the verification lifts), and its evidence must show the label held and the level
-below it did not (or is below the start force). The limits of the set (needs up to 6 N, cylinders from friction
-0.1) are the simulation's, explained in that module.
+below it did not (or is below the start force). Needs go up to 6 N, for the reason that module gives.
 """
 
 from __future__ import annotations
@@ -24,13 +23,6 @@ from forcepool.drivers.registry import open_rig
 pytestmark = pytest.mark.physics
 
 OBJECTS = known_need_objects()
-#: Objects whose verified label is known to be wrong on the simulation, each a strict xfail (it fails the run if it
-#: starts to pass, so that it is taken off this list): a simulation limit to fix, not a verification one.
-KNOWN_WRONG = {
-    "cylinder-14": "sim limit: as this wide cylinder (79 x 135 mm) leaves the table, its flat base's contact jolts "
-                   "the grasp (a force spike of 0.8 N and a pitch) and the slip flag fires at 0.4 mm into a lift at "
-                   "3.0 N, 2 % above its 2.94 N need; it verifies at 3.25 N",
-}
 
 
 def test_the_objects_cover_the_ranges() -> None:
@@ -44,10 +36,7 @@ def test_the_objects_cover_the_ranges() -> None:
         assert o.need_n < STEP_N or distance_n >= CLEARANCE_N - 1e-4
 
 
-@pytest.mark.parametrize("known", [
-    pytest.param(o, marks=pytest.mark.xfail(strict=True, reason=KNOWN_WRONG[o.obj.id])) if o.obj.id in KNOWN_WRONG
-    else o for o in OBJECTS
-], ids=[o.obj.id for o in OBJECTS])
+@pytest.mark.parametrize("known", OBJECTS, ids=[o.obj.id for o in OBJECTS])
 def test_every_verified_label_is_the_smallest_level_that_holds(tmp_path: Path, known: KnownNeedObject) -> None:
     with open_rig("sim", seed=3) as rig:
         result = run_campaign(rig, known.obj, ProtocolParams(), Pool(tmp_path / "pool"), seed=3)

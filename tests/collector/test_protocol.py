@@ -190,7 +190,8 @@ def test_device_fault_stops_the_arm_and_leaves_safely(make_plant, run) -> None:
     faulty = Observation(obs.t_s, obs.finger_forces_n, False, obs.gap_mm, obs.height_mm, "gripper: overload")
     commands = machine.step(faulty)
     assert StopArm() in commands
-    assert MoveArm(0.0, ProtocolParams().lower_speed_mm_s) in commands
+    # Lowering starts (fast to just above where the object will touch the table, or already slowly from there).
+    assert any(isinstance(c, MoveArm) and c.height_mm < obs.height_mm for c in commands)
     plant.apply(commands)
     plant.advance()
     run(machine, plant)
@@ -245,7 +246,7 @@ def test_bad_parameters_are_configuration_errors(make_plant, run) -> None:
         ProtocolParams().with_overrides(lift_mm=3)
     with pytest.raises(ConfigurationError, match="trials"):
         ProtocolParams(trials=0)
-    with pytest.raises(ConfigurationError, match="settle_time_s must be a number >= 0"):
+    with pytest.raises(ConfigurationError, match=r"settle_time_s must be a number in \[0, 60\]"):
         ProtocolParams(settle_time_s=-0.1)
     with pytest.raises(ConfigurationError, match="timeouts_s.closing"):
         ProtocolParams(timeouts_s={"closing": 0})

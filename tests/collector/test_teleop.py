@@ -131,6 +131,8 @@ def test_targets_above_the_force_limit_off_the_grid_or_while_lifted_are_refused(
                             open_gap_mm=plant.open_gap_mm, min_gap_mm=0.0)
     _drive(machine, plant, [])
     assert not machine.command(OperatorCommand("force", 3.25)).ok
+    huge = machine.command(OperatorCommand("force", 1e308))  # once an OverflowError
+    assert not huge.ok and "above 2.75 N" in huge.message
     # At the limit or within its margin (0.25 N): the gripper caps the force at the limit, it could never settle.
     at_limit = machine.command(OperatorCommand("force", 3.0))
     assert not at_limit.ok and "above 2.75 N, the force limit 3 N less its margin 0.25 N" in at_limit.message
@@ -448,8 +450,9 @@ def test_a_log_writer_that_stops_after_a_lift_releases_records_the_lift_and_re_r
     assert sim_rig.safe_stops[-2:] == ["stop", "open"]
     [session] = pool.sessions("gelatin_box")
     assert session.status == "aborted" and session.source == "teleop"
-    assert session.record["failure_reason"] == (
-        "ended on an error: PoolError: the trial log writer process has stopped (test)")
+    reason = session.record["failure_reason"]
+    assert reason.startswith("ended on an error: PoolError: ") and reason.endswith(
+        "the trial log writer process has stopped (test)")
     [trial] = session.trials
     assert trial.status == "held" and read_trial_log(trial.log_path).complete
     assert f"recorded the 1 lift(s) of gelatin_box so far as an aborted session in {session.dir}" in caplog.text

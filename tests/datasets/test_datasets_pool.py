@@ -124,9 +124,13 @@ def test_commit_twice_is_an_error(helpers: SimpleNamespace, tmp_path: Path) -> N
         (lambda r: r.pop("seed"), "missing key 'seed'"),
         (lambda r: r.update(seed="7"), "'seed' must be int, got str"),
         (lambda r: r.update(seed=True), "'seed' must be int, got bool"),
-        (lambda r: r.update(status="great"), "'status' must be one of measured, needs_teleop, aborted"),
+        (lambda r: r.update(status="great"),
+         "'status' must be one of measured, needs_teleop, device_fault, aborted"),
         (lambda r: r.update(f_star_n=None), "a 'measured' session needs 'f_star_n'"),
         (lambda r: r.update(f_star_n=float("nan")), "'f_star_n' must be finite"),
+        (lambda r: r.update(f_star_n=1e300), r"'f_star_n' must be a number of newtons in \[0, 200\]"),
+        (lambda r: r["object"].update(mass_g="heavy"), "'object.mass_g' must be a number of grams"),
+        (lambda r: r["object"].update(mass_g=-5.0), "'object.mass_g' must be a number of grams"),
         (lambda r: r.update(started_at="yesterday"), "'started_at' must be an ISO 8601 time"),
         (lambda r: r.update(started_at="2026-01-01T01:00:00+01:00"), "'started_at' must be in UTC"),
         (lambda r: r.update(ended_at="2025-12-31T00:00:00Z"), "'ended_at' .* is before"),
@@ -296,3 +300,32 @@ def test_an_unlistable_pool_directory_is_a_pool_error(helpers: SimpleNamespace, 
     monkeypatch.setattr(Path, "iterdir", iterdir)
     with pytest.raises(PoolError, match="objects: cannot list the pool: .*Permission denied"):
         load_pool_table(tmp_path)
+
+
+@pytest.mark.parametrize("path", ["../../../../etc/hostname", "/etc/hostname", "images/../../../x.png", "link.png"])
+def test_a_path_out_of_the_session_makes_the_session_invalid(helpers: SimpleNamespace, tmp_path: Path,
+                                                             path: str) -> None:
+    pool = Pool(tmp_path / "pool")
+    final = helpers.measure(pool, "mustard")
+    (final / "link.png").symlink_to("/etc/hostname")  # a link inside the session that leads out of it
+    session_file = final / "session.json"
+    record = json.loads(session_file.read_text())
+    record["trials"][0]["image"] = path
+    session_file.write_text(json.dumps(record))
+    with pytest.raises(PoolError, match="session") as caught:
+        pool.sessions("mustard")
+    assert str(session_file) in str(caught.value) and "image" in str(caught.value)
+    with pytest.raises(PoolError):
+        load_pool_table(pool.root)
+
+
+def test_a_fifo_in_place_of_a_session_file_is_an_invalid_session_not_a_hang(helpers: SimpleNamespace,
+                                                                            tmp_path: Path) -> None:
+    import os
+
+    pool = Pool(tmp_path / "pool")
+    final = helpers.measure(pool, "mustard")
+    (final / "session.json").unlink()
+    os.mkfifo(final / "session.json")
+    with pytest.raises(PoolError, match="not a regular file"):
+        pool.sessions("mustard")

@@ -261,6 +261,27 @@ def test_out_must_be_new_empty_or_a_previous_export(pool_root: Path, tmp_path: P
     assert sorted(p.name for p in tmp_path.iterdir()) == ["busy", "empty", "pool"]  # no temporary dirs left
 
 
+@pytest.mark.parametrize("stray", ["my_results.txt", "my_model/", "images/my_figure.png", "folds/notes/"])
+def test_replacing_an_export_refuses_files_it_did_not_write(pool_root: Path, tmp_path: Path, stray: str) -> None:
+    out = tmp_path / "ex"
+    export_pool(pool_root, out, "jsonl", folds=2)
+    written = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    assert _manifest(out)["files"] == written
+    path = out / stray.rstrip("/")
+    if stray.endswith("/"):
+        path.mkdir(parents=True)
+    else:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("mine", encoding="utf-8")
+    with pytest.raises(ConfigurationError, match="did not write") as caught:
+        export_pool(pool_root, out, "jsonl", folds=2)
+    assert stray.rstrip("/") in str(caught.value)
+    assert path.exists() and sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == sorted(
+        written + ([] if stray.endswith("/") else [stray]))
+    path.unlink() if path.is_file() else path.rmdir()
+    assert export_pool(pool_root, out, "imagefolder").replaced_previous
+
+
 def test_a_pool_with_nothing_measured_is_refused(tmp_path: Path, helpers: SimpleNamespace) -> None:
     pool = Pool(tmp_path / "pool")
     _commit(pool, helpers, "drill", status="needs_teleop", f_star_n=None, forces_n=[None])

@@ -64,6 +64,8 @@ def test_rows_become_imported_sessions(published: Path, tmp_path: Path) -> None:
     (HEADER + "straw,straw.png,1,0.25\nspoon,,35\n", 3, r"missing column\(s\) Gripping Force"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,heavy,1.0\n", 3, r"Mass must be a number \(g\), got 'heavy'"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,35,-1.0\n", 3, "Gripping Force is negative"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,35,1e300\n", 3, "Gripping Force must be at most 200 N"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,,1e300,0.5\n", 3, "Mass must be > 0 g and at most 100000 g"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,35,1.1\n", 3, r"Gripping Force 1\.1 N is not a multiple of 0\.25 N"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,spoon.png,35,1.0\n", 3, r"image .*spoon\.png does not exist"),
     (HEADER + "straw,straw.png,1,0.25\n\nStraw,,1,0.5\n", 4, "object 'straw' is already on line 2"),
@@ -147,3 +149,23 @@ def test_the_pool_stays_strict_for_other_sources(tmp_path: Path, helpers: Simple
             builder.commit({**record, "source": IMPORTED_SOURCE})
         with pytest.raises(PoolError, match="does not exist"):
             builder.commit({**record, "source": IMPORTED_SOURCE, "trials": [], "image": "images/none.png"})
+
+
+def test_two_imports_of_one_file_at_once_import_each_row_once(tmp_path: Path) -> None:
+    """Both processes race for the pool; its writer lock makes one of them find the rows already imported."""
+    import subprocess
+    import sys
+
+    csv_path = tmp_path / "big.csv"
+    csv_path.write_text(HEADER + "".join(f"object {i},,{10 + i},{0.25 * (1 + i % 20)}\n" for i in range(300)),
+                        encoding="utf-8")
+    collect = str(Path(sys.executable).with_name("collect"))
+    root = tmp_path / "pool"
+    command = [collect, "pool", "import", str(csv_path), "--format", "expforce-csv", "--pool", str(root)]
+    first, second = (subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                     for _ in range(2))
+    for process in (first, second):
+        _, stderr = process.communicate(timeout=300)
+        assert process.returncode == 0, stderr
+    sessions = Pool(root).sessions()
+    assert len(sessions) == 300 and len({s.object_id for s in sessions}) == 300

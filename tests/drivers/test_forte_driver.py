@@ -257,6 +257,10 @@ def test_coupled_stall_counts_nothing_and_times_out(coupled):
     seen = driver.samples_seen
     assert board.advance(0.002, (0.0, 0.0), False) == 0
     assert not driver.wait_for_samples(seen + 1, 0.05)
+    # Stalls are timed on the driver's clock (here the coupled rig's simulated time): a slow host is no stall...
     time.sleep(0.15)
+    driver.read()
+    # ...but 150 ms of rig time without a sample is.
+    clock["t"] += 0.15
     with pytest.raises(DeviceTimeoutError):
         driver.read()

@@ -81,7 +81,7 @@ def test_a_servo_overload_mid_lift_is_a_device_fault_and_leaves_torque_off(tmp_p
         result = run_campaign(rig, gelatin, ProtocolParams(trials=1), Pool(tmp_path / "pool"), seed=1, on_step=on_step)
         assert injected
         torque = [rig.servos.register(i, "torque_enable") for i in (LEFT_ID, RIGHT_ID)]
-    assert result.status == CampaignStatus.NEEDS_TELEOP
+    assert result.status == CampaignStatus.DEVICE_FAULT
     [trial] = result.trials
     assert trial.status == "device_fault"
     assert "overload" in (trial.reason or "")

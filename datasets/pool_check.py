@@ -1,0 +1,153 @@
+"""What is damaged, stale or orphaned in a pool, and the repairs that lose nothing committed.
+
+:func:`check_pool` reads the whole pool and reports each problem once:
+
+- ``staged_complete``: a session in ``.staging`` whose ``session.json`` is valid: it was killed just before its
+  rename, so it is whole but never listed. Repair: commit it (the same atomic rename as a session's commit).
+- ``staged_dead``: any other staging leftover (a campaign or import that died mid-way: no valid session file).
+  Repair: remove it; it holds nothing the pool lists.
+- ``invalid_session``: a committed session whose ``session.json`` does not load (bad JSON, a bad value, a path out
+  of the session). Never repaired: it is reported for a person to look at.
+- ``missing_file``: a committed session's log or image that is not there.
+- ``unreadable_log``: a committed session's log that is not a complete MCAP file.
+
+:func:`repair_pool` applies the repairs above and never deletes or changes a committed session.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from forcepool.datasets.pool import (
+    OBJECTS_DIR,
+    SESSION_FILE,
+    SESSIONS_DIR,
+    STAGING_DIR,
+    Pool,
+    SessionRecord,
+    commit_directory,
+    validate_record,
+)
+from forcepool.protocols.errors import PoolError
+
+#: The kinds of problem, in the order they are reported.
+KINDS = ("invalid_session", "missing_file", "unreadable_log", "staged_complete", "staged_dead")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong in a pool: its kind (see KINDS), the path it concerns, and what is wrong, in words."""
+
+    kind: str
+    path: Path
+    detail: str
+
+    @property
+    def repairable(self) -> bool:
+        """Whether --repair fixes it (staging leftovers only; committed sessions are never touched)."""
+        return self.kind in ("staged_complete", "staged_dead")
+
+
+def check_pool(root: Path) -> list[Problem]:
+    """Every problem of the pool at root (see the module docstring); an empty list for a healthy pool."""
+    pool = Pool(Path(root))
+    if not pool.root.is_dir():
+        raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
+    problems: list[Problem] = []
+    objects_dir = pool.root / OBJECTS_DIR
+    for object_dir in _entries(objects_dir):
+        for session_dir in _entries(object_dir / SESSIONS_DIR):
+            problems += _check_session(pool, object_dir.name, session_dir)
+    for staged in _entries(pool.root / STAGING_DIR):
+        problems.append(_check_staged(staged))
+    return sorted(problems, key=lambda p: (KINDS.index(p.kind), str(p.path)))
+
+
+def repair_pool(root: Path) -> list[tuple[Problem, str]]:
+    """Commit the complete staged sessions and remove dead staging; returns each repaired problem and what was
+    done. Committed sessions are never changed; a staged session whose final place is taken stays in staging."""
+    done: list[tuple[Problem, str]] = []
+    for problem in check_pool(root):
+        if problem.kind == "staged_complete":
+            final_dir = _final_dir(Path(root), problem.path)
+            try:
+                commit_directory(problem.path, final_dir, "session")
+            except (PoolError, OSError) as error:
+                done.append((problem, f"left in staging: {error}"))
+                continue
+            done.append((problem, f"committed to {final_dir}"))
+        elif problem.kind == "staged_dead":
+            shutil.rmtree(problem.path)
+            done.append((problem, "removed"))
+    return done
+
+
+def _entries(directory: Path) -> list[Path]:
+    if not directory.is_dir():
+        return []
+    try:
+        return sorted(p for p in directory.iterdir() if p.is_dir() and not p.name.startswith("."))
+    except OSError as error:
+        raise PoolError(f"{directory}: cannot list the pool: {error}") from None
+
+
+def _check_session(pool: Pool, object_id: str, session_dir: Path) -> list[Problem]:
+    try:
+        session = pool.load_session(object_id, session_dir)
+    except PoolError as error:
+        return [Problem("invalid_session", session_dir / SESSION_FILE, str(error))]
+    problems = []
+    for path, what in _session_files(session):
+        if not path.is_file():
+            problems.append(Problem("missing_file", path, f"the {what} of session {session.session_id} is missing"))
+        elif what.endswith("log") and not _complete_mcap(path):
+            problems.append(Problem("unreadable_log", path, f"the {what} of session {session.session_id} is not a "
+                                                              "complete MCAP file"))
+    return problems
+
+
+def _session_files(session: SessionRecord) -> list[tuple[Path, str]]:
+    files: list[tuple[Path, str]] = []
+    for trial in session.trials:
+        files.append((trial.log_path, f"trial {trial.index} log"))
+        if trial.image_path is not None:
+            files.append((trial.image_path, f"trial {trial.index} image"))
+    for lift in (session.record.get("verification") or {}).get("lifts", []):
+        files.append((session.dir / lift["log"], f"verification lift {lift['index']} log"))
+    if session.source == "imported" and session.image_path is not None:
+        files.append((session.image_path, "image"))
+    return files
+
+
+def _complete_mcap(path: Path) -> bool:
+    """Whether path is an MCAP file with its summary (read from the end; the messages are not decoded)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as stream:
+            return make_reader(stream).get_summary() is not None
+    except Exception:  # noqa: BLE001 - any failure to read the footer means the file is not complete
+        return False
+
+
+def _check_staged(staged: Path) -> Problem:
+    session_file = staged / SESSION_FILE
+    try:
+        record = json.loads(session_file.read_text(encoding="utf-8"))
+        validate_record(record, str(session_file))
+        object_id = record["object"]["id"]
+        if record.get("session_id") != staged.name:
+            raise PoolError(f"{session_file}: session_id does not match its directory")
+    except (OSError, ValueError, PoolError, KeyError, TypeError) as error:
+        return Problem("staged_dead", staged, f"staging left over by a run or import that did not finish "
+                                              f"({type(error).__name__}: {error})")
+    return Problem("staged_complete", staged, f"a complete session of {object_id!r} that was never moved into "
+                                              "place (killed just before its commit)")
+
+
+def _final_dir(root: Path, staged: Path) -> Path:
+    record = json.loads((staged / SESSION_FILE).read_text(encoding="utf-8"))
+    return Pool(root).session_dir(record["object"]["id"], staged.name)
