@@ -19,6 +19,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+import numpy as np
+
 from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
@@ -78,13 +80,6 @@ class CampaignResult:
     def verified(self) -> bool:
         """Whether F* was proven by verification lifts."""
         return self.verification is not None and self.verification.verified
-
-    @property
-    def device_fault(self) -> bool:
-        """Whether the campaign ended on a device fault (in a trial or a verification lift)."""
-        if self.verification is not None and self.verification.ended == LiftOutcome.DEVICE_FAULT.value:
-            return True
-        return bool(self.trials) and self.trials[-1].status == Outcome.DEVICE_FAULT.value
 
     @property
     def trial_forces_n(self) -> list[float]:
@@ -186,28 +181,11 @@ def run_campaign(
             _log.error("%s; recording the %d finished trials", error, len(result.trials))
             log_lost = error
             if result.verification is None and result.f_star_protocol_n is not None:
-                result.verification = Verification(False, None, result.f_star_protocol_n, str(error),
-                                                   ended=LiftOutcome.ABORTED.value, lifts=trials.lifts)
+                result.verification = _unfinished(result.f_star_protocol_n, str(error), trials.lifts)
         _conclude(result, params, interrupted or log_lost is not None)
         if log_lost is not None:
             result.failure_reason = f"a trial log was lost: {log_lost}"
-        record: dict[str, Any] = {
-            "object": obj.to_dict(),
-            "protocol": params.as_record(),
-            "rig": trials.rig_record,
-            "seed": seed,
-            "started_at": started_at,
-            "ended_at": utc_now(),
-            "source": "auto",
-            "status": result.status,
-            "f_star_n": result.f_star_n,
-            "f_star_protocol_n": result.f_star_protocol_n,
-            "verified": result.verified,
-            "failure_reason": result.failure_reason,
-            "trials": [asdict(t) for t in result.trials],
-            "verification": result.verification.as_record() if result.verification else None,
-        }
-        result.session_dir = session.commit(record)
+        result.session_dir = session.commit(_session_record(result, obj, params, trials.rig_record, seed, started_at))
     if log_lost is not None:
         raise PoolError(f"{log_lost}; the trials before it are recorded in {result.session_dir}")
     if interrupted:
@@ -284,7 +262,7 @@ class _TrialRecorder:
 
     def _drive(
         self, machine: TrialMachine, log_path: Path, metadata: dict[str, Any], image_path: Path | None = None
-    ) -> Any:
+    ) -> np.ndarray | None:
         """Run machine on the rig with its log; returns the pre-grasp image (or None).
 
         An interrupt that arrives once the machine has ended, while its log is being finished, is held until the
@@ -351,6 +329,34 @@ def _discarded_if_lost(*paths: Path) -> Iterator[None]:
         raise
 
 
+def _session_record(
+    result: CampaignResult, obj: CatalogObject, params: ProtocolParams, rig_record: dict[str, Any], seed: int,
+    started_at: str,
+) -> dict[str, Any]:
+    """The session record of a concluded campaign."""
+    return {
+        "object": obj.to_dict(),
+        "protocol": params.as_record(),
+        "rig": rig_record,
+        "seed": seed,
+        "started_at": started_at,
+        "ended_at": utc_now(),
+        "source": "auto",
+        "status": result.status,
+        "f_star_n": result.f_star_n,
+        "f_star_protocol_n": result.f_star_protocol_n,
+        "verified": result.verified,
+        "failure_reason": result.failure_reason,
+        "trials": [asdict(t) for t in result.trials],
+        "verification": result.verification.as_record() if result.verification else None,
+    }
+
+
+def _unfinished(f_star_protocol_n: float, reason: str, lifts: list[VerificationLift]) -> Verification:
+    """A verification that stopped before it ended (an interrupt, a lost log), with the lifts made so far."""
+    return Verification(False, None, f_star_protocol_n, reason, ended=LiftOutcome.ABORTED.value, lifts=lifts)
+
+
 def _verify(
     result: CampaignResult, params: ProtocolParams, trials: "_TrialRecorder", on_lift: LiftCallback | None
 ) -> bool:
@@ -361,17 +367,16 @@ def _verify(
             raise KeyboardInterrupt
         if on_lift is not None:
             on_lift(index, target_force_n)
-        lift = trials.run_lift(index, target_force_n)
+        done = trials.run_lift(index, target_force_n)
         if trials.stopped_at_once:
             raise KeyboardInterrupt
-        return lift
+        return done
 
     assert result.f_star_protocol_n is not None
     try:
         result.verification = verify_label(result.f_star_protocol_n, params, lift)
     except KeyboardInterrupt:
-        result.verification = Verification(False, None, result.f_star_protocol_n, "interrupted by the operator",
-                                           ended=LiftOutcome.ABORTED.value, lifts=trials.lifts)
+        result.verification = _unfinished(result.f_star_protocol_n, "interrupted by the operator", trials.lifts)
         return True
     return result.verification.ended == LiftOutcome.ABORTED.value
 

@@ -130,7 +130,7 @@ def run(
     smallest level that held with the level below it slipping; each lift's log is kept as evidence. The session
     (trial and verification logs, pre-grasp images, forces) goes into the pool. An object whose trials do not all
     succeed, or whose label cannot be verified, is recorded as needing teleoperation, with the reason, and gets no
-    F*.
+    F*; one where a device failed is recorded as a device fault (check the rig, then measure it again).
     """
     obj = lookup_object(catalog, object_id)
     rig_spec = resolve_rig_spec(rig)

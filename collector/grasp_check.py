@@ -239,22 +239,9 @@ def run_grasp_check(
         "hold_s": hold_s,
         "f_star_n": reference_n,
         "f_star_session": reference_session,
-        "outcome": result.outcome.value,
-        "reason": result.reason,
-        "judgement": judgement.judgement.value if judgement.judgement else None,
-        "paper_judgement": judgement.paper_judgement.value if judgement.paper_judgement else None,
-        "damaged": judgement.damaged,
-        "judgement_reason": judgement.reason,
+        **_outcome_record(result, judgement),
         "crush_force_n": obj.crush_force_n,
         "simulated": simulated,
-        "reached_force_n": result.reached_force_n,
-        "hold_force_n": result.hold_force_n,
-        "peak_force_n": result.peak_force_n,
-        "sustained_peak_force_n": result.sustained_peak_force_n,
-        "lift_slip_events": result.lift_slip_events,
-        "hold_slip_events": result.hold_slip_events,
-        "held_s": result.held_s,
-        "protocol_time_s": round(result.protocol_time_s, 6),
         "thresholds": {"overestimate_factor": OVERESTIMATE_FACTOR, "overestimate_margin_n": OVERESTIMATE_MARGIN_N},
         "log": builder.log_path.name,
         "image": builder.image_path.name if run.image is not None else None,
@@ -263,6 +250,26 @@ def run_grasp_check(
     if interrupted:
         raise KeyboardInterrupt
     return GraspCheck(obj.id, result, judgement, reference_n, record, check_dir)
+
+
+def _outcome_record(result: LiftResult, judgement: GraspJudgement) -> dict[str, Any]:
+    """The check record's fields of what the grasp did and how it was judged."""
+    return {
+        "outcome": result.outcome.value,
+        "reason": result.reason,
+        "judgement": judgement.judgement.value if judgement.judgement else None,
+        "paper_judgement": judgement.paper_judgement.value if judgement.paper_judgement else None,
+        "damaged": judgement.damaged,
+        "judgement_reason": judgement.reason,
+        "reached_force_n": result.reached_force_n,
+        "hold_force_n": result.hold_force_n,
+        "peak_force_n": result.peak_force_n,
+        "sustained_peak_force_n": result.sustained_peak_force_n,
+        "lift_slip_events": result.lift_slip_events,
+        "hold_slip_events": result.hold_slip_events,
+        "held_s": result.held_s,
+        "protocol_time_s": round(result.protocol_time_s, 6),
+    }
 
 
 def grasp_checks(pool: Pool, object_id: str | None = None) -> list[dict[str, Any]]:

@@ -130,9 +130,32 @@ class TrialResult:
     peak_force_n: float
 
 
-def set_down_height_mm(touchdown_height_mm: float, params: ProtocolParams) -> float:
-    """The arm height (mm) down to which lowering may be fast: set_down_margin_mm above the expected touchdown."""
-    return max(0.0, touchdown_height_mm) + params.set_down_margin_mm
+class SetDown:
+    """Lowering in two speeds: fast (lower_speed_mm_s) down to set_down_margin_mm above where the object will touch
+    the table, then at set_down_speed_mm_s to the grasp pose, so that the impact does not drive the measured grasp
+    force past the limit. Shared by every machine that lowers a grasped object."""
+
+    def __init__(self, params: ProtocolParams) -> None:
+        self.params = params
+        self._slow_from_mm: float | None = None
+
+    def start(self, height_mm: float, touchdown_height_mm: float) -> MoveArm:
+        """The first move of a lowering from height_mm; the object touches down at touchdown_height_mm (mm)."""
+        p = self.params
+        slow_from_mm = max(0.0, touchdown_height_mm) + p.set_down_margin_mm
+        if height_mm > slow_from_mm:
+            self._slow_from_mm = slow_from_mm
+            return MoveArm(slow_from_mm, p.lower_speed_mm_s)
+        self._slow_from_mm = None
+        return MoveArm(0.0, p.set_down_speed_mm_s)
+
+    def step(self, height_mm: float) -> MoveArm | None:
+        """The slow move once the fast part is over (once), else None."""
+        slow_from_mm = self._slow_from_mm
+        if slow_from_mm is None or height_mm > slow_from_mm + self.params.height_tolerance_mm:
+            return None
+        self._slow_from_mm = None
+        return MoveArm(0.0, self.params.set_down_speed_mm_s)
 
 
 class ProtocolMachine:
@@ -179,8 +202,7 @@ class ProtocolMachine:
         self._gap_command_mm = open_gap_mm
         self._abort_reason: str | None = None
         self._result: Any = None
-        self._last_height_mm = 0.0
-        self._set_down_from_mm: float | None = None
+        self._set_down = SetDown(params)
 
     # -- public ---------------------------------------------------------------------------------------------------
 
@@ -218,7 +240,6 @@ class ProtocolMachine:
         if self.done:
             return []
         self._observe(obs)
-        self._last_height_mm = obs.height_mm
         dt_s = max(0.0, obs.t_s - self._t_prev_s)
         self._t_prev_s = obs.t_s
 
@@ -269,11 +290,10 @@ class ProtocolMachine:
         self._enter(self.states.APPROACHING, obs)
 
     def _lowering(self, obs: Observation, dt_s: float) -> None:
-        p = self.params
-        if self._set_down_from_mm is not None and obs.height_mm <= self._set_down_from_mm + p.height_tolerance_mm:
-            self._set_down_from_mm = None
-            self._pending.append(MoveArm(0.0, p.set_down_speed_mm_s))
-        if obs.height_mm <= p.height_tolerance_mm:
+        move = self._set_down.step(obs.height_mm)
+        if move is not None:
+            self._pending.append(move)
+        if obs.height_mm <= self.params.height_tolerance_mm:
             self._enter(self.states.RELEASING, obs)
 
     def _releasing(self, obs: Observation, dt_s: float) -> None:
@@ -298,12 +318,7 @@ class ProtocolMachine:
         elif state is states.CAPTURING:
             self._pending.append(CaptureImage())
         elif state is states.LOWERING:
-            self._set_down_from_mm = set_down_height_mm(self._touchdown_height_mm(), self.params)
-            if self._last_height_mm > self._set_down_from_mm:
-                self._pending.append(MoveArm(self._set_down_from_mm, self.params.lower_speed_mm_s))
-            else:
-                self._set_down_from_mm = None
-                self._pending.append(MoveArm(0.0, self.params.set_down_speed_mm_s))
+            self._pending.append(self._set_down.start(obs.height_mm, self._touchdown_height_mm()))
         self._on_enter(state)
 
     def _command_gap(self, gap_mm: float) -> None:

@@ -44,10 +44,10 @@ from forcepool.collector.protocol import (
     Event,
     MoveArm,
     Observation,
+    SetDown,
     SetGap,
     StopArm,
     ZeroTactile,
-    set_down_height_mm,
 )
 from forcepool.protocols.errors import ConfigurationError
 
@@ -375,7 +375,7 @@ class TeleopMachine:
         self._lift: LiftResult | None = None
         self._t_top_s: float | None = None
         self._hold_forces: list[float] = []
-        self._set_down_from_mm: float | None = None
+        self._set_down = SetDown(params)
         self._wait_until_s: float | None = None
         self._gap_ref_mm: float | None = None
         self._gap_ref_s = 0.0
@@ -744,10 +744,9 @@ class TeleopMachine:
             self._watch_grip(obs)
 
     def _lowering(self, obs: Observation, dt_s: float) -> None:
-        set_down_from_mm = self._set_down_from_mm
-        if set_down_from_mm is not None and obs.height_mm <= set_down_from_mm + self.params.height_tolerance_mm:
-            self._set_down_from_mm = None
-            self._pending.append(MoveArm(0.0, self.params.set_down_speed_mm_s))
+        move = self._set_down.step(obs.height_mm)
+        if move is not None:
+            self._pending.append(move)
         if obs.height_mm <= self.params.height_tolerance_mm:
             lift = self._lift
             if lift is not None:
@@ -830,18 +829,10 @@ class TeleopMachine:
         self._lift = None
 
     def _start_lowering(self, t_s: float) -> None:
-        """Lower fast to just above where the object will touch the table, then set it down slowly."""
-        p = self.params
+        """Lower fast to just above where the object will touch the table (where it slipped), then slowly."""
         lift = self._lift
         touchdown_mm = lift.slip_at_mm if lift is not None and lift.slip_at_mm is not None else 0.0
-        fast_to_mm = set_down_height_mm(touchdown_mm, p)
-        height_mm = self._obs.height_mm if self._obs else 0.0
-        if height_mm > fast_to_mm:
-            self._set_down_from_mm = fast_to_mm
-            self._pending.append(MoveArm(fast_to_mm, p.lower_speed_mm_s))
-        else:
-            self._set_down_from_mm = None
-            self._pending.append(MoveArm(0.0, p.set_down_speed_mm_s))
+        self._pending.append(self._set_down.start(self._obs.height_mm if self._obs else 0.0, touchdown_mm))
         self._enter(Phase.LOWERING, t_s)
 
     def _check_force_limit(self, obs: Observation) -> None:

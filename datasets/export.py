@@ -274,6 +274,23 @@ def _csv_object_names(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
     return {row["id"]: row["name"] if counts[row["name"]] == 1 else f"{row['name']} ({row['id']})" for row in rows}
 
 
+def _write_folds(out: Path, splits: list[dict[str, list[str]]], keys: dict[str, str], fmt: str, folds: int,
+                 seed: int | None, summary: ExportSummary) -> None:
+    """Write one folds/fold-<k>.json per split, naming objects by the format's key; listed in summary.folds."""
+    (out / FOLDS_DIR).mkdir()
+    exported = set(summary.exported)
+    for k, split in enumerate(splits):
+        name = f"{FOLDS_DIR}/fold-{k}.json"
+        members = split["query"] + split["pool"]
+        document = {"fold": k, "folds": folds, "seed": seed,
+                    "key": "Object" if fmt == "expforce-csv" else "id",
+                    "query": [keys.get(i, i) for i in split["query"]],
+                    "pool": [keys.get(i, i) for i in split["pool"]],
+                    "not_exported": sorted(keys.get(i, i) for i in members if i not in exported)}
+        (out / name).write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+        summary.folds.append(name)
+
+
 def export_pool(
     pool_root: Path,
     out: Path,
@@ -338,18 +355,7 @@ def export_pool(
         tmp.mkdir()
         keys = _write_format(tmp, fmt, rows, summary)
         if splits is not None:
-            (tmp / FOLDS_DIR).mkdir()
-            exported = set(summary.exported)
-            for k, split in enumerate(splits):
-                name = f"{FOLDS_DIR}/fold-{k}.json"
-                members = split["query"] + split["pool"]
-                document = {"fold": k, "folds": folds, "seed": seed,
-                            "key": "Object" if fmt == "expforce-csv" else "id",
-                            "query": [keys.get(i, i) for i in split["query"]],
-                            "pool": [keys.get(i, i) for i in split["pool"]],
-                            "not_exported": sorted(keys.get(i, i) for i in members if i not in exported)}
-                (tmp / name).write_text(json.dumps(document, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-                summary.folds.append(name)
+            _write_folds(tmp, splits, keys, fmt, folds, seed, summary)
         manifest = {
             "generator": GENERATOR, "format": fmt, "forcepool_version": _version(),
             "created_at": datetime.now(timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z"),

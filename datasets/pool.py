@@ -30,7 +30,7 @@ import os
 import secrets
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from types import TracebackType
@@ -201,7 +201,17 @@ def _record_paths(record: Mapping[str, Any], where: str) -> list[tuple[str, str,
 
 
 LOCK_FILE = ".lock"
-_locks: dict[Path, tuple[threading.RLock, list[Any]]] = {}
+
+
+@dataclass
+class _HeldLock:
+    """This process's hold on one pool's lock: the threads' lock, and how deep the current holder is in it."""
+
+    thread_lock: threading.RLock = field(default_factory=threading.RLock)
+    depth: int = 0
+
+
+_locks: dict[Path, _HeldLock] = {}
 _locks_guard = threading.Lock()
 
 
@@ -209,35 +219,34 @@ _locks_guard = threading.Lock()
 def pool_lock(root: Path) -> Iterator[None]:
     """Hold the pool's writer lock (an exclusive ``fcntl.flock`` on ``<root>/.lock``) for the block.
 
-    Every writer takes it around what must not interleave with another process's write: a session's commit, an
-    import from its duplicate check to its last commit, a description batch, a grasp check's commit. It is
+    A session's commit takes it around its check that the final directory is free and its rename, and an import
+    from its duplicate check to its last commit, so that two imports of one file cannot both find it new. (Grasp
+    checks and description batches get unique names and are never overwritten, so they need no lock.) It is
     re-entrant within a process (an import commits its sessions while holding it) and released if the process
-    dies. Readers never take it: every write is still atomic on its own.
+    dies. Readers never take it: every write is atomic on its own.
     """
     root = Path(root).absolute()
     with _locks_guard:
-        thread_lock, state = _locks.setdefault(root, (threading.RLock(), []))
-    with thread_lock:
-        if state:
-            state.append(None)
-            try:
+        held = _locks.setdefault(root, _HeldLock())
+    with held.thread_lock:
+        held.depth += 1
+        try:
+            if held.depth > 1:
                 yield
-            finally:
-                state.pop()
-            return
-        root.mkdir(parents=True, exist_ok=True)
-        try:
-            handle = open(root / LOCK_FILE, "a+b")  # noqa: SIM115 - held for the block, closed below
-        except OSError as exc:
-            raise PoolError(f"{root / LOCK_FILE}: cannot open the pool's lock file: {exc}") from None
-        state.append(handle)
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX)
-            yield
+                return
+            root.mkdir(parents=True, exist_ok=True)
+            try:
+                handle = open(root / LOCK_FILE, "a+b")  # noqa: SIM115 - held for the block, closed below
+            except OSError as exc:
+                raise PoolError(f"{root / LOCK_FILE}: cannot open the pool's lock file: {exc}") from None
+            with handle:
+                fcntl.flock(handle, fcntl.LOCK_EX)
+                try:
+                    yield
+                finally:
+                    fcntl.flock(handle, fcntl.LOCK_UN)
         finally:
-            state.pop()
-            fcntl.flock(handle, fcntl.LOCK_UN)
-            handle.close()
+            held.depth -= 1
 
 
 def fsync_path(path: Path, directory: bool = False) -> None:
