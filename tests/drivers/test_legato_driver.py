@@ -371,7 +371,8 @@ def test_shutdown_turns_torque_off_and_is_safe_twice(make_gripper, bus: Dynamixe
     gripper.shutdown()
     gripper.shutdown()
     assert _eventually(lambda: bus.register(1, "torque_enable") == 0 and bus.register(2, "torque_enable") == 0)
-    assert bus.register(1, "bus_watchdog") == 0
+    # The watchdog-off packet follows the torque-off one; the emulator may not have taken it in yet on a busy host.
+    assert _eventually(lambda: bus.register(1, "bus_watchdog") == 0)
     with pytest.raises(DeviceError, match="shut down"):
         gripper.read_gap_mm()
 
