@@ -9,9 +9,9 @@ the category is :data:`UNKNOWN_CATEGORY`, which the pool table, the export and t
 Rows are checked before anything is written. A bad row (a missing column, a mass that is not a positive number, a
 force that is negative, zero, or not a multiple of :data:`FORCE_STEP_N`, an image that is not there, an Object
 given twice) is reported with its line; nothing is imported unless every row is good, or ``skip_bad`` is set,
-which imports the good rows and reports the bad ones. Each session is committed atomically; a row already imported
-from the same file (same content, same line) is not imported twice, so an import that was interrupted can simply
-be run again.
+which imports the good rows and reports the bad ones. The rows' sessions are committed together as one batch (see
+:class:`forcepool.datasets.pool.SessionBatch`): a killed import shows all of its rows or none. A row already
+imported from the same file (same content, same line) is not imported twice, so running an import again is safe.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any
 
 from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_MAX_CHARS, Catalog, load_catalog
 from forcepool.datasets.csv_rows import read_csv_table
-from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBuilder, pool_lock
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBatch, SessionBuilder, pool_lock
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -262,6 +262,27 @@ def _snapshot(row: ImportRow, catalog: Catalog) -> dict[str, Any]:
             "description": ""}
 
 
+def _record(row: ImportRow, builder: SessionBuilder, catalog: Catalog, now: str, csv_path: Path,
+            sha256: str) -> dict[str, Any]:
+    """The session record of one row, its image copied into the staged session."""
+    image: str | None = None
+    if row.image is not None:
+        (builder.root / "images").mkdir()
+        target = builder.root / "images" / f"object{row.image.suffix.lower()}"
+        shutil.copyfile(row.image, target)
+        image = target.relative_to(builder.root).as_posix()
+    return {
+        "object": _snapshot(row, catalog), "protocol": dict(IMPORTED_PROTOCOL),
+        "rig": {"name": "unknown"}, "seed": 0, "started_at": now, "ended_at": now,
+        "source": IMPORTED_SOURCE, "status": "measured",
+        "f_star_n": row.f_star_n, "failure_reason": None, "trials": [], "image": image,
+        "imported_from": {"format": "expforce-csv", "file": str(csv_path.absolute()),
+                          "sha256": sha256, "line": row.line, "object": row.object_name,
+                          "image": None if row.image is None else str(row.image),
+                          "catalog_match": row.catalog_match},
+    }
+
+
 def _reasons(bad: list[BadRow]) -> str:
     shown = "; ".join(str(b) for b in bad[:_MAX_REASONS_SHOWN])
     more = len(bad) - _MAX_REASONS_SHOWN
@@ -281,7 +302,7 @@ def import_expforce_csv(
     Without skip_bad, any bad row is a ConfigurationError naming the file and every bad line (up to five, then a
     count), and nothing is imported. With skip_bad the good rows are imported and the bad ones are in the summary's
     ``skipped``. Rows this file's content already brought into the pool are listed in ``already_imported`` and not
-    imported again. Raises PoolError when a session cannot be written.
+    imported again. Raises PoolError when a session cannot be written; nothing is imported then.
     """
     csv_path = Path(csv_path)
     catalog = catalog if catalog is not None else load_catalog()
@@ -306,40 +327,18 @@ def import_expforce_csv(
                 todo.append(row)
 
         now = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-        staged: list[tuple[ImportRow, SessionBuilder, dict[str, Any]]] = []
+        batch = SessionBatch(pool)
+        staged: list[tuple[SessionBuilder, dict[str, Any]]] = []
         try:
-            for row in todo:  # stage every session (images copied) before committing any
-                builder = pool.begin_session(row.object_id)
-                staged.append((row, builder, {}))
-                image: str | None = None
-                if row.image is not None:
-                    (builder.root / "images").mkdir()
-                    target = builder.root / "images" / f"object{row.image.suffix.lower()}"
-                    shutil.copyfile(row.image, target)
-                    image = target.relative_to(builder.root).as_posix()
-                staged[-1][2].update({
-                    "object": _snapshot(row, catalog), "protocol": dict(IMPORTED_PROTOCOL),
-                    "rig": {"name": "unknown"}, "seed": 0, "started_at": now, "ended_at": now,
-                    "source": IMPORTED_SOURCE, "status": "measured",
-                    "f_star_n": row.f_star_n, "failure_reason": None, "trials": [], "image": image,
-                    "imported_from": {"format": "expforce-csv", "file": str(csv_path.absolute()),
-                                      "sha256": sha256, "line": row.line, "object": row.object_name,
-                                      "image": None if row.image is None else str(row.image),
-                                      "catalog_match": row.catalog_match},
-                })
+            for row in todo:  # stage every session (images copied), then commit them all at once
+                builder = batch.begin_session(row.object_id)
+                staged.append((builder, _record(row, builder, catalog, now, csv_path, sha256)))
+            committed = batch.commit(staged)
         except (OSError, PoolError) as exc:
-            for _row, builder, _record in staged:
-                shutil.rmtree(builder.staging_dir, ignore_errors=True)
-            raise PoolError(f"{pool.root}: cannot stage the import, nothing imported: {exc}") from None
-        for position, (row, builder, record) in enumerate(staged):
-            try:
-                summary.imported.append((row.object_id, builder.commit(record)))
-            except PoolError as exc:
-                for _row, left, _record in staged[position:]:
-                    shutil.rmtree(left.staging_dir, ignore_errors=True)
-                raise PoolError(f"{exc}; {position} of {len(staged)} row(s) were imported before it",
-                                hint="fix the cause and run the same import again: the rows already imported "
-                                     "from this file are not imported twice") from None
+            batch.discard()
+            raise PoolError(f"{pool.root}: cannot import, nothing imported: {exc}") from None
+        for row, session_dir in zip(todo, committed, strict=True):
+            summary.imported.append((row.object_id, session_dir))
             if row.image is None:
                 summary.without_image.append(row.object_id)
             if row.catalog_match is None:

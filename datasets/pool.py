@@ -8,11 +8,18 @@ Layout of a pool rooted at ``<root>``::
                                                     logs/verify-<n>.mcap   verification lifts
     <root>/descriptions/<batch_id>.json             object descriptions, append-only (see descriptions.py)
     <root>/.staging/<session_id>/                   a session being written (never listed)
+    <root>/.staging/batch-<batch_id>/               sessions committed together or not at all (an import)
 
 A session is built in ``.staging`` and moved into place with one ``os.rename`` after its files and its
 ``session.json`` are fsynced, so a process killed at any instant leaves a pool that lists and loads with no
 half-written session. Sessions are never overwritten: re-measuring an object adds a session. Session ids sort
 by creation time (UTC timestamp with microseconds, then a short random suffix).
+
+A batch (:class:`SessionBatch`) makes many sessions appear at once: each is staged with its ``session.json`` inside
+the batch's staging directory, then a journal listing them is written (the commit point), then each is renamed into
+place and the journal removed. Readers hide the sessions a journal lists, so a batch killed half-way shows nothing
+until it is finished; the next writer that takes the pool's lock finishes it (and removes a batch killed before its
+journal), as does ``collect pool check --repair``.
 
 Sessions of source ``"imported"`` (a published pool brought in by forcepool.datasets.import_pool) have no trials
 and no logs: only F*, the object snapshot and, when the published pool had one, the object's image, which is the
@@ -28,6 +35,7 @@ import logging
 import math
 import os
 import secrets
+import shutil
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -48,15 +56,19 @@ __all__ = [
     "IMPORTED_SOURCE",
     "POOL_TABLE_COLUMNS",
     "Pool",
+    "SessionBatch",
     "SessionBuilder",
     "SessionRecord",
     "TrialRecord",
+    "batch_journal",
     "commit_directory",
     "pool_lock",
     "fsync_path",
+    "finish_batches",
     "fsync_tree",
     "load_pool_table",
     "new_session_id",
+    "pending_batches",
     "validate_record",
 ]
 
@@ -223,7 +235,8 @@ def pool_lock(root: Path) -> Iterator[None]:
     from its duplicate check to its last commit, so that two imports of one file cannot both find it new. (Grasp
     checks and description batches get unique names and are never overwritten, so they need no lock.) It is
     re-entrant within a process (an import commits its sessions while holding it) and released if the process
-    dies. Readers never take it: every write is atomic on its own.
+    dies. Readers never take it: every write is atomic on its own. Whoever takes it first finishes the batches a
+    killed writer left (see :func:`finish_batches`).
     """
     root = Path(root).absolute()
     with _locks_guard:
@@ -242,11 +255,18 @@ def pool_lock(root: Path) -> Iterator[None]:
             with handle:
                 fcntl.flock(handle, fcntl.LOCK_EX)
                 try:
+                    finish_batches(root)
                     yield
                 finally:
                     fcntl.flock(handle, fcntl.LOCK_UN)
         finally:
             held.depth -= 1
+
+
+def _holds_lock(root: Path) -> bool:
+    with _locks_guard:
+        held = _locks.get(Path(root).absolute())
+    return held is not None and held.depth > 0
 
 
 def fsync_path(path: Path, directory: bool = False) -> None:
@@ -397,11 +417,11 @@ class SessionBuilder:
     never listed.
     """
 
-    def __init__(self, pool: Pool, object_id: str, session_id: str) -> None:
+    def __init__(self, pool: Pool, object_id: str, session_id: str, staging_parent: Path | None = None) -> None:
         self.pool = pool
         self.object_id = object_id
         self.session_id = session_id
-        self.staging_dir = pool.root / STAGING_DIR / session_id
+        self.staging_dir = (staging_parent or pool.root / STAGING_DIR) / session_id
         self.final_dir = pool.session_dir(object_id, session_id)
         self._committed: Path | None = None
         try:
@@ -468,6 +488,27 @@ class SessionBuilder:
         they are stored relative. Raises PoolError for a bad record (the staging dir then stays, uncommitted,
         so the caller can fix the record and commit again) or if the session dir already exists.
         """
+        with pool_lock(self.pool.root):
+            self.write_record(record)
+            if self.final_dir.exists():
+                raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
+            self.move_into_place()
+        return self.final_dir
+
+    def move_into_place(self) -> None:
+        """Rename the staged session (its session.json written) to its final directory; the caller holds the
+        pool's lock."""
+        try:
+            commit_directory(self.staging_dir, self.final_dir, "session")  # fsyncs session.json with the rest
+        except OSError as exc:
+            raise PoolError(f"session {self.session_id} of {self.object_id!r}: cannot commit the session: "
+                            f"{exc}") from None
+        self._committed = self.final_dir
+        logger.info("committed session %s of %r to %s", self.session_id, self.object_id, self.final_dir)
+
+    def write_record(self, record: Mapping[str, Any]) -> None:
+        """Validate the record and write it as the staged session's session.json (paths made relative, see
+        :meth:`commit`); the session stays in staging. Raises PoolError for a bad record."""
         if self._committed is not None:
             raise PoolError(f"session {self.session_id} is already committed at {self._committed}")
         where = f"session {self.session_id} of {self.object_id!r}"
@@ -511,20 +552,116 @@ class SessionBuilder:
         except (TypeError, ValueError) as exc:
             raise PoolError(f"{where}: record cannot be stored as JSON: {exc}") from None
 
+        try:
+            _write_atomically(self.staging_dir / SESSION_FILE, text + "\n")
+        except OSError as exc:
+            raise PoolError(f"{where}: cannot write the session file: {exc}") from None
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Write a text file whole or not at all (a temporary file, fsynced, renamed over path). Raises OSError."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    fsync_path(path.parent, directory=True)
+
+
+BATCH_PREFIX = "batch-"
+BATCH_JOURNAL = "batch.json"
+
+
+class SessionBatch:
+    """Sessions that enter the pool together or not at all (an import's rows). Take the pool's lock around the
+    whole batch, from :meth:`begin_session` to :meth:`commit`, so that no one else finishes or removes it.
+
+    Stage each session with :meth:`begin_session` and its files, then :meth:`commit` every (builder, record). A
+    batch killed before its journal is written leaves only its staging directory, which the next lock holder
+    removes; one killed after is finished by the next lock holder (see :func:`finish_batches`); readers see none
+    of it in the meantime.
+    """
+
+    def __init__(self, pool: Pool) -> None:
+        if not _holds_lock(pool.root):
+            raise PoolError(f"{pool.root}: a session batch needs the pool's lock held around it")
+        self.pool = pool
+        self.staging_dir = pool.root / STAGING_DIR / (BATCH_PREFIX + new_session_id())
+        try:
+            self.staging_dir.mkdir(parents=True)
+        except OSError as exc:
+            raise PoolError(f"{self.staging_dir}: cannot create staging directory: {exc}") from None
+
+    def begin_session(self, object_id: str) -> SessionBuilder:
+        """Stage one more session of object_id in the batch."""
+        return self.pool.begin_session(object_id, staging_parent=self.staging_dir)
+
+    def discard(self) -> None:
+        """Remove everything staged (before :meth:`commit`)."""
+        shutil.rmtree(self.staging_dir, ignore_errors=True)
+
+    def commit(self, sessions: list[tuple[SessionBuilder, Mapping[str, Any]]]) -> list[Path]:
+        """Write every record, then the journal, then move every session into place; return their final
+        directories in order. A PoolError before the journal is written leaves the pool as it was (the batch stays
+        staged for :meth:`discard`); after it, the batch is committed and finishing it is only renames."""
         with pool_lock(self.pool.root):
-            if self.final_dir.exists():
-                raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
+            for builder, record in sessions:
+                if builder.final_dir.exists():
+                    raise PoolError(f"{builder.final_dir}: session already exists; sessions are never overwritten")
+                builder.write_record(record)
+            journal = [[builder.object_id, builder.session_id] for builder, _record in sessions]
             try:
-                tmp = self.staging_dir / (SESSION_FILE + ".tmp")
-                with open(tmp, "w", encoding="utf-8") as handle:
-                    handle.write(text + "\n")
-                os.replace(tmp, self.staging_dir / SESSION_FILE)
-                commit_directory(self.staging_dir, self.final_dir, "session")  # fsyncs session.json with the rest
+                fsync_tree(self.staging_dir)
+                _write_atomically(self.staging_dir / BATCH_JOURNAL, json.dumps({"sessions": journal}) + "\n")
             except OSError as exc:
-                raise PoolError(f"{where}: cannot commit the session: {exc}") from None
-        self._committed = self.final_dir
-        logger.info("committed session %s of %r to %s", self.session_id, self.object_id, self.final_dir)
-        return self.final_dir
+                raise PoolError(f"{self.staging_dir}: cannot write the batch's journal: {exc}") from None
+            finish_batches(self.pool.root)
+        return [builder.final_dir for builder, _record in sessions]
+
+
+def _batch_dirs(root: Path) -> list[Path]:
+    staging = root / STAGING_DIR
+    if not staging.is_dir():
+        return []
+    return sorted(p for p in _list_dir(staging) if p.name.startswith(BATCH_PREFIX) and p.is_dir())
+
+
+def batch_journal(batch_dir: Path) -> list[tuple[str, str]] | None:
+    """The (object_id, session_id) of a batch's journal; None when it has none (it was never committed)."""
+    path = batch_dir / BATCH_JOURNAL
+    try:
+        entries = json.loads(path.read_text(encoding="utf-8"))["sessions"]
+        return [(str(object_id), str(session_id)) for object_id, session_id in entries]
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise PoolError(f"{path}: unreadable batch journal: {exc}") from None
+
+
+def pending_batches(root: Path) -> dict[Path, list[tuple[str, str]] | None]:
+    """The batches a writer left in staging: each batch directory with its journal (None if never committed)."""
+    return {batch_dir: batch_journal(batch_dir) for batch_dir in _batch_dirs(Path(root))}
+
+
+def finish_batches(root: Path) -> list[Path]:
+    """Move the staged sessions of every committed batch into place and remove every batch directory; return the
+    sessions moved. Call it holding the pool's lock: a batch still staged under the lock belongs to a writer that
+    died, as the batch's writer holds the lock throughout."""
+    pool = Pool(Path(root))
+    moved: list[Path] = []
+    for batch_dir, journal in pending_batches(pool.root).items():
+        for object_id, session_id in journal or []:
+            staged = batch_dir / session_id
+            if staged.is_dir():
+                try:
+                    moved.append(commit_directory(staged, pool.session_dir(object_id, session_id), "session"))
+                except OSError as exc:
+                    raise PoolError(f"{staged}: cannot finish the batch: {exc}") from None
+        shutil.rmtree(batch_dir)
+        if journal is not None:
+            logger.info("finished the batch of %d session(s) in %s", len(journal), batch_dir)
+    return moved
 
 
 class Pool:
@@ -545,13 +682,14 @@ class Pool:
         if self.root.exists() and not self.root.is_dir():
             raise PoolError(f"{self.root}: the pool root is not a directory")
 
-    def begin_session(self, object_id: str) -> SessionBuilder:
-        """Start writing a new session of object_id in staging; returns a SessionBuilder (a context manager)."""
+    def begin_session(self, object_id: str, staging_parent: Path | None = None) -> SessionBuilder:
+        """Start writing a new session of object_id in staging (or in a batch's staging_parent); returns a
+        SessionBuilder (a context manager)."""
         if not isinstance(object_id, str) or not OBJECT_ID_RE.match(object_id):
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
         self._check_root()
-        return SessionBuilder(self, object_id, new_session_id())
+        return SessionBuilder(self, object_id, new_session_id(), staging_parent)
 
     def object_ids(self) -> list[str]:
         """Ids of the objects that have at least one committed session, sorted."""
@@ -559,14 +697,20 @@ class Pool:
         objects = self.root / OBJECTS_DIR
         if not objects.is_dir():
             return []
+        hidden = self._unfinished_batch_sessions()
         return sorted(p.name for p in _list_dir(objects)
-                      if OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name))
+                      if OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name, hidden))
 
-    def _session_dirs(self, object_id: str) -> list[Path]:
+    def _unfinished_batch_sessions(self) -> set[str]:
+        """Ids of the sessions of batches not finished yet: hidden, so that a batch shows all or nothing."""
+        return {session_id for journal in pending_batches(self.root).values() for _oid, session_id in journal or []}
+
+    def _session_dirs(self, object_id: str, hidden: set[str]) -> list[Path]:
         sessions = self.root / OBJECTS_DIR / object_id / SESSIONS_DIR
         if not sessions.is_dir():
             return []
-        return sorted(p for p in _list_dir(sessions) if p.is_dir() and not p.name.startswith("."))
+        return sorted(p for p in _list_dir(sessions)
+                      if p.is_dir() and not p.name.startswith(".") and p.name not in hidden)
 
     def load_session(self, object_id: str, directory: Path) -> SessionRecord:
         """The committed session in directory (of object_id), validated; PoolError naming its file otherwise."""
@@ -614,7 +758,8 @@ class Pool:
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
         ids = self.object_ids() if object_id is None else [object_id]
-        records = [self._load(oid, d) for oid in ids for d in self._session_dirs(oid)]
+        hidden = self._unfinished_batch_sessions()
+        records = [self._load(oid, d) for oid in ids for d in self._session_dirs(oid, hidden)]
         records.sort(key=lambda r: (r.session_id, r.object_id))
         return records
 

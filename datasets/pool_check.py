@@ -4,6 +4,9 @@
 
 - ``staged_complete``: a session in ``.staging`` whose ``session.json`` is valid: it was killed just before its
   rename, so it is whole but never listed. Repair: commit it (the same atomic rename as a session's commit).
+- ``unfinished_batch``: a batch of sessions (an import) killed after its commit point, some of its sessions still in
+  staging; readers show none of it. Repair: finish it (move the rest into place), which the next writer to take the
+  pool's lock also does.
 - ``staged_dead``: any other staging leftover (a campaign or import that died mid-way: no valid session file).
   Repair: remove it; it holds nothing the pool lists.
 - ``invalid_session``: a committed session whose ``session.json`` does not load (bad JSON, a bad value, a path out
@@ -22,19 +25,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from forcepool.datasets.pool import (
+    BATCH_PREFIX,
     OBJECTS_DIR,
     SESSION_FILE,
     SESSIONS_DIR,
     STAGING_DIR,
     Pool,
     SessionRecord,
+    batch_journal,
     commit_directory,
+    pool_lock,
     validate_record,
 )
 from forcepool.protocols.errors import PoolError
 
 #: The kinds of problem, in the order they are reported.
-KINDS = ("invalid_session", "missing_file", "unreadable_log", "staged_complete", "staged_dead")
+KINDS = ("invalid_session", "missing_file", "unreadable_log", "unfinished_batch", "staged_complete",
+         "staged_dead")
 
 
 @dataclass(frozen=True)
@@ -48,7 +55,7 @@ class Problem:
     @property
     def repairable(self) -> bool:
         """Whether --repair fixes it (staging leftovers only; committed sessions are never touched)."""
-        return self.kind in ("staged_complete", "staged_dead")
+        return self.kind in ("unfinished_batch", "staged_complete", "staged_dead")
 
 
 def check_pool(root: Path) -> list[Problem]:
@@ -67,21 +74,26 @@ def check_pool(root: Path) -> list[Problem]:
 
 
 def repair_pool(root: Path) -> list[tuple[Problem, str]]:
-    """Commit the complete staged sessions and remove dead staging; returns each repaired problem and what was
-    done. Committed sessions are never changed; a staged session whose final place is taken stays in staging."""
+    """Finish the unfinished batches, commit the complete staged sessions and remove dead staging; returns each
+    repaired problem and what was done. Committed sessions are never changed; a staged session whose final place is
+    taken stays in staging."""
+    problems = check_pool(root)
     done: list[tuple[Problem, str]] = []
-    for problem in check_pool(root):
-        if problem.kind == "staged_complete":
-            final_dir = _final_dir(Path(root), problem.path)
-            try:
-                commit_directory(problem.path, final_dir, "session")
-            except (PoolError, OSError) as error:
-                done.append((problem, f"left in staging: {error}"))
-                continue
-            done.append((problem, f"committed to {final_dir}"))
-        elif problem.kind == "staged_dead":
-            shutil.rmtree(problem.path)
-            done.append((problem, "removed"))
+    with pool_lock(Path(root)):  # taking it finishes the batches and removes the dead ones (see pool_lock)
+        for problem in problems:
+            if problem.kind == "unfinished_batch":
+                done.append((problem, "finished: its sessions are in place"))
+            elif problem.kind == "staged_complete":
+                final_dir = _final_dir(Path(root), problem.path)
+                try:
+                    commit_directory(problem.path, final_dir, "session")
+                except (PoolError, OSError) as error:
+                    done.append((problem, f"left in staging: {error}"))
+                    continue
+                done.append((problem, f"committed to {final_dir}"))
+            elif problem.kind == "staged_dead":
+                shutil.rmtree(problem.path, ignore_errors=True)
+                done.append((problem, "removed"))
     return done
 
 
@@ -134,6 +146,13 @@ def _complete_mcap(path: Path) -> bool:
 
 
 def _check_staged(staged: Path) -> Problem:
+    if staged.name.startswith(BATCH_PREFIX):
+        journal = batch_journal(staged)
+        if journal is None:
+            return Problem("staged_dead", staged, "a batch of sessions (an import) killed before its commit: none "
+                                                  "of it is in the pool")
+        return Problem("unfinished_batch", staged, f"a committed batch of {len(journal)} session(s) (an import) "
+                                                   "killed while moving them into place; none is listed yet")
     session_file = staged / SESSION_FILE
     try:
         record = json.loads(session_file.read_text(encoding="utf-8"))

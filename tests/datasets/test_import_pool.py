@@ -169,3 +169,72 @@ def test_two_imports_of_one_file_at_once_import_each_row_once(tmp_path: Path) ->
         assert process.returncode == 0, stderr
     sessions = Pool(root).sessions()
     assert len(sessions) == 300 and len({s.object_id for s in sessions}) == 300
+
+
+class _Killed(BaseException):
+    """Stands for the process dying at that instant: nothing after it runs, no cleanup code catches it."""
+
+
+def _kill_at_call(monkeypatch: pytest.MonkeyPatch, module: object, name: str, call: int) -> None:
+    real = getattr(module, name)
+    calls = [0]
+
+    def dying(*args: object, **kwargs: object) -> object:
+        calls[0] += 1
+        if calls[0] == call:
+            raise _Killed
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, dying)
+
+
+@pytest.mark.parametrize(("module_name", "function", "call"), [
+    ("shutil", "copyfile", 2),  # while staging the rows (copying the second image)
+    ("forcepool.datasets.pool", "commit_directory", 3),  # after the commit point, moving the third session
+])
+def test_a_killed_import_shows_all_rows_or_none_and_the_next_writer_finishes_it(
+        published: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, module_name: str, function: str,
+        call: int) -> None:
+    import importlib
+
+    from forcepool.datasets.pool_check import check_pool
+
+    root = tmp_path / "pool"
+    with monkeypatch.context() as patch:
+        _kill_at_call(patch, importlib.import_module(module_name), function, call)
+        with pytest.raises(_Killed):
+            import_expforce_csv(root, published / "pool.csv")
+    assert Pool(root).sessions() == [] and load_pool_table(root).empty
+    committed = function == "commit_directory"
+    assert [p.kind for p in check_pool(root)] == ["unfinished_batch" if committed else "staged_dead"]
+    summary = import_expforce_csv(root, published / "pool.csv")  # its lock finishes or removes the batch first
+    assert len(summary.already_imported if committed else summary.imported) == 4
+    assert len(Pool(root).sessions()) == 4 and check_pool(root) == []
+
+
+def test_an_import_killed_at_any_instant_leaves_all_or_nothing(tmp_path: Path) -> None:
+    """A real SIGKILL at several instants of a 300-row import: the pool lists 0 or 300 rows, and `pool check
+    --repair` (or the next import) leaves all 300 and a healthy pool."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from forcepool.datasets.pool_check import check_pool, repair_pool
+
+    csv_path = tmp_path / "big.csv"
+    csv_path.write_text(HEADER + "".join(f"object {i},,{10 + i},0.5\n" for i in range(300)), encoding="utf-8")
+    collect = str(Path(sys.executable).with_name("collect"))
+    for attempt, delay_s in enumerate((0.5, 1.0, 1.5, 2.5)):
+        root = tmp_path / f"pool-{attempt}"
+        process = subprocess.Popen([collect, "pool", "import", str(csv_path), "--format", "expforce-csv",
+                                    "--pool", str(root)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay_s)
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=60)
+        assert len(Pool(root).sessions()) in (0, 300) if root.exists() else True
+        if root.exists():
+            repair_pool(root)
+            assert check_pool(root) == []
+        import_expforce_csv(root, csv_path)
+        assert len(Pool(root).sessions()) == 300 and check_pool(root) == []
