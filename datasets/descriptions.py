@@ -69,6 +69,13 @@ class DescriptionEntry:
 def _clean_text(text: object, where: str) -> str:
     if not isinstance(text, str):
         raise ConfigurationError(f"{where}: the description must be text, got {type(text).__name__}")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:  # bytes that were not UTF-8 arrive from argv or a file as lone surrogates
+        bad_byte = ord(text[exc.start]) - 0xDC00
+        shown = f"byte 0x{bad_byte:02x}" if 0x80 <= bad_byte <= 0xFF else f"character {text[exc.start]!r}"
+        raise ConfigurationError(f"{where}: the description is not UTF-8 text ({shown} at position "
+                                 f"{exc.start})") from None
     cleaned = text.strip()
     if not cleaned:
         raise ConfigurationError(f"{where}: the description is empty")
@@ -122,18 +129,19 @@ def add_descriptions(
     directory = pool.root / DESCRIPTIONS_DIR
     final = directory / f"{batch_id}.json"
     tmp = directory / f".{batch_id}.{secrets.token_hex(3)}.tmp"
+    text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "x", encoding="utf-8") as handle:
-            handle.write(json.dumps(document, indent=2, ensure_ascii=False) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
         try:
+            with open(tmp, "x", encoding="utf-8") as handle:
+                handle.write(text)
+                handle.flush()
+                os.fsync(handle.fileno())
             os.link(tmp, final)  # fails if final exists: never overwrite
         except FileExistsError:
             raise PoolError(f"{final}: already exists; descriptions are never overwritten") from None
         finally:
-            tmp.unlink()
+            tmp.unlink(missing_ok=True)
         fsync_path(directory, directory=True)
     except OSError as exc:
         raise PoolError(f"{directory}: cannot write descriptions: {exc}") from None

@@ -155,3 +155,21 @@ def test_filesystem_failures_are_pool_errors_naming_the_directory(pool_root: Pat
         latest_descriptions(pool_root)
     with pytest.raises(PoolError, match="cannot list descriptions"):
         load_pool_table(pool_root)
+
+
+def test_a_non_utf8_byte_on_the_command_line_is_refused_and_leaves_no_file(pool_root: Path) -> None:
+    """argv bytes that are not UTF-8 reach Python as lone surrogates; they must be one line, exit 2, and no
+    temporary file may be left behind."""
+    import os
+    import subprocess
+    import sys
+
+    collect = os.fsencode(Path(sys.executable).with_name("collect"))
+    done = subprocess.run([collect, b"pool", b"describe", b"egg", b"--text", b"bad \xff byte", b"--pool",
+                           os.fsencode(pool_root)], capture_output=True, timeout=120)
+    assert done.returncode == 2 and b"Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines() == [
+        b"error: description of 'egg': the description is not UTF-8 text (byte 0xff at position 4)"]
+    assert _batch_files(pool_root) == []
+    with pytest.raises(ConfigurationError, match="not UTF-8"):
+        describe(pool_root, "egg", "bad \udcff byte")
