@@ -1,9 +1,11 @@
 """``collect calibrate``: fit device calibrations. One command so far, ``fingers``.
 
-``collect calibrate fingers --port URL --loads-n 0,0.5,1,2 --out FILE [--seconds 2]`` zeroes the FORTE fingers with
-nothing on them, then for each finger and each load asks the operator to place that load on that finger and press
-Enter, records the mean of its baseline-subtracted channels over ``--seconds``, fits the per-finger linear model
-(:func:`forcepool.drivers.finger_calibration.fit_calibration`), saves it atomically and prints the RMSE per finger.
+``collect calibrate fingers --port URL --loads-n 0,0.25,0.5,1,1.5,2,2.5,3 --out FILE [--seconds 2]`` zeroes the
+FORTE fingers with nothing on them, then for each finger and each load asks the operator to place that load on that
+finger and press Enter, records the mean of its baseline-subtracted channels over ``--seconds``, fits the per-finger
+linear model (:func:`forcepool.drivers.finger_calibration.fit_calibration`), saves it atomically and prints the
+in-sample and the leave-one-out RMSE per finger. A fit needs eight or more readings per finger at three or more
+loads (a load may be repeated).
 
 ``collect calibrate fingers --from-csv FILE --out FILE`` fits offline from recorded readings, a CSV file with the
 columns ``finger,load_n,ch1,ch2,ch3`` (finger "left" or "right"; the finger's own three channels).
@@ -23,6 +25,8 @@ from forcepool.collector.cli_support import err_console, exits_cleanly, out_cons
 from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.drivers.finger_calibration import (
     FINGERS,
+    MIN_LOAD_LEVELS,
+    MIN_READINGS,
     CalibrationSample,
     FingerCalibration,
     fit_calibration,
@@ -56,15 +60,17 @@ def _wait_for_enter(message: str) -> None:
 
 
 def parse_loads(text: str) -> list[float]:
-    """``"0,0.5,1,2"`` as newtons; at least two different loads, none negative."""
+    """``"0,0.25,0.5,1,1.5,2,2.5,3"`` as newtons, none negative: each is placed on each finger in turn, so they
+    must be enough for a fit (see :func:`forcepool.drivers.finger_calibration.fit_finger`); repeats are allowed."""
     try:
         loads = [float(part) for part in text.split(",") if part.strip()]
     except ValueError:
         raise ConfigurationError(f"--loads-n must be numbers separated by commas (N), got {text!r}") from None
     if any(not math.isfinite(load) or load < 0 for load in loads):
         raise ConfigurationError(f"--loads-n must be loads of 0 N or more, got {text!r}")
-    if len(set(loads)) < 2:
-        raise ConfigurationError(f"--loads-n needs at least two different loads, got {text!r}")
+    if len(loads) < MIN_READINGS or len(set(loads)) < MIN_LOAD_LEVELS:
+        raise ConfigurationError(f"--loads-n needs at least {MIN_READINGS} loads, {MIN_LOAD_LEVELS} or more of "
+                                 f"them different (repeat loads for more readings), got {text!r}")
     return loads
 
 
@@ -119,7 +125,9 @@ def fingers_command(
     port: Optional[str] = typer.Option(
         None, "--port", help="The FORTE board's port (a pyserial URL; /dev/serial/by-id/... recommended)."
     ),
-    loads_n: str = typer.Option("0,0.5,1,2", "--loads-n", help="The known loads in N, separated by commas."),
+    loads_n: str = typer.Option("0,0.25,0.5,1,1.5,2,2.5,3", "--loads-n",
+                                help=f"The known loads in N, separated by commas: {MIN_READINGS} or more, "
+                                     f"{MIN_LOAD_LEVELS} or more different (repeats allowed)."),
     seconds: float = typer.Option(2.0, "--seconds", help="How long to record each load, in s."),
     from_csv: Optional[Path] = typer.Option(
         None, "--from-csv", help="Fit offline from recorded readings (columns finger,load_n,ch1,ch2,ch3)."
@@ -141,5 +149,6 @@ def fingers_command(
     path = calibration.save(out)
     for name in FINGERS:
         model = getattr(calibration, name)
-        _out.print(f"{name}: RMSE {model.rmse_n:.3f} N over {model.samples} readings", highlight=False)
+        _out.print(f"{name}: RMSE {model.rmse_n:.3f} N, leave-one-out {model.loo_rmse_n:.3f} N, over "
+                   f"{model.samples} readings", highlight=False)
     _out.print(f"wrote {path}", highlight=False)

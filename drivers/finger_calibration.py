@@ -11,13 +11,16 @@ checked by hand::
       "fitted_at": "2026-01-31T12:00:00+00:00",
       "source": "collect calibrate fingers --port /dev/serial/by-id/...",
       "fingers": {
-        "left":  {"channels": [1, 2, 3], "weights": [w1, w2, w3], "bias_n": b, "samples": 4, "rmse_n": 0.01},
-        "right": {"channels": [4, 5, 6], "weights": [w4, w5, w6], "bias_n": b, "samples": 4, "rmse_n": 0.01}
+        "left":  {"channels": [1, 2, 3], "weights": [w1, w2, w3], "bias_n": b, "samples": 8, "rmse_n": 0.01,
+                  "loo_rmse_n": 0.012},
+        "right": {"channels": [4, 5, 6], ...}
       }
     }
 
-``weights`` are newtons per raw channel unit. ``rmse_n`` is the in-sample residual of the fit in newtons (with as
-many loads as parameters it says little: record more loads than four for a meaningful figure).
+``weights`` are newtons per raw channel unit. ``rmse_n`` is the in-sample residual of the fit in newtons and
+``loo_rmse_n`` its leave-one-out error (each reading predicted by the fit of all the others), the honest figure of
+how well the calibration predicts a load it has not seen. A fit needs at least eight readings per finger (twice its
+four parameters) at three or more loads, none of them deciding the fit alone (see :func:`fit_finger`).
 
 :func:`record_mean_channels` records one calibration reading from a live sensor (the mean of its raw,
 baseline-subtracted channels over a few seconds); ``collect calibrate fingers`` uses it for each known load.
@@ -48,6 +51,13 @@ FINGER_CHANNELS = {"left": (1, 2, 3), "right": (4, 5, 6)}
 # squares over a handful of loads is ill-conditioned; this keeps the weights small and shared without biasing the
 # fit measurably (1e-6 of the channels' own scale).
 DEFAULT_RIDGE = 1e-6
+#: A finger's model has four parameters (three weights, a bias); a fit needs twice as many readings to be checked.
+PARAMETERS = 4
+MIN_READINGS = 2 * PARAMETERS
+#: Different loads a finger's readings must span.
+MIN_LOAD_LEVELS = 3
+#: The largest leverage (hat-matrix diagonal) a reading may have: above it, that reading decides the fit alone.
+MAX_LEVERAGE = 0.9
 
 
 @dataclass(frozen=True)
@@ -58,6 +68,7 @@ class FingerModel:
     bias_n: float = 0.0
     samples: int = 0
     rmse_n: float | None = None
+    loo_rmse_n: float | None = None
 
     def force_n(self, channels: Sequence[float]) -> float:
         """The force for this finger's three channels."""
@@ -121,6 +132,7 @@ class FingerCalibration:
                 "bias_n": float(model.bias_n),
                 "samples": int(model.samples),
                 "rmse_n": None if model.rmse_n is None else float(model.rmse_n),
+                "loo_rmse_n": None if model.loo_rmse_n is None else float(model.loo_rmse_n),
             }
         return {
             "format": FORMAT,
@@ -216,14 +228,17 @@ def _read_model(data: Any, where: str, finger: str) -> FingerModel:
     samples = data.get("samples", 0)
     if not isinstance(samples, int) or isinstance(samples, bool) or samples < 0:
         raise ConfigurationError(f"{where}.samples' must be a whole number >= 0, got {samples!r}")
-    rmse = data.get("rmse_n")
-    if rmse is not None and not (_finite(rmse) and rmse >= 0):
-        raise ConfigurationError(f"{where}.rmse_n' must be a number >= 0 or null, got {rmse!r}")
+    errors = {}
+    for key in ("rmse_n", "loo_rmse_n"):
+        value = data.get(key)
+        if value is not None and not (_finite(value) and value >= 0):
+            raise ConfigurationError(f"{where}.{key}' must be a number >= 0 or null, got {value!r}")
+        errors[key] = None if value is None else float(value)
     return FingerModel(
         weights=(float(weights[0]), float(weights[1]), float(weights[2])),
         bias_n=float(bias),
         samples=samples,
-        rmse_n=None if rmse is None else float(rmse),
+        **errors,
     )
 
 
@@ -234,16 +249,8 @@ def _finite(value: object) -> bool:
 # -- fitting --------------------------------------------------------------------------------------------------------
 
 
-def fit_finger(channels: np.ndarray, loads_n: np.ndarray, *, ridge: float = DEFAULT_RIDGE) -> FingerModel:
-    """Fit one finger: ``channels`` (n, 3) baseline-subtracted readings under ``loads_n`` (n,) newtons."""
-    channels = np.asarray(channels, dtype=float).reshape(-1, 3)
-    loads_n = np.asarray(loads_n, dtype=float).reshape(-1)
-    n = len(loads_n)
-    if n < 2 or len(np.unique(loads_n)) < 2:
-        raise ConfigurationError(f"a finger needs readings at two or more different loads to fit, got {n} readings")
-    if not (np.all(np.isfinite(channels)) and np.all(np.isfinite(loads_n))):
-        raise ConfigurationError("calibration readings must be finite numbers")
-    # Centre, solve the ridge-regularised normal equations for the weights, then the bias from the means.
+def _solve(channels: np.ndarray, loads_n: np.ndarray, ridge: float) -> tuple[np.ndarray, float]:
+    """The ridge-regularised least-squares weights (N per raw unit) and bias (N); the bias is not penalised."""
     mean_c = channels.mean(axis=0)
     mean_f = loads_n.mean()
     centred = channels - mean_c
@@ -252,13 +259,58 @@ def fit_finger(channels: np.ndarray, loads_n: np.ndarray, *, ridge: float = DEFA
     if not scale > 0:
         raise ConfigurationError("the channels did not change between loads: check the sensor and the loads")
     weights = np.linalg.solve(gram + ridge * scale * np.eye(3), centred.T @ (loads_n - mean_f))
-    bias = mean_f - mean_c @ weights
+    return weights, float(mean_f - mean_c @ weights)
+
+
+def _leverages(channels: np.ndarray, ridge: float) -> np.ndarray:
+    """Each reading's leverage on the fit (the diagonal of its hat matrix, 0 to 1): near 1, that one reading
+    decides the fit by itself."""
+    centred = channels - channels.mean(axis=0)
+    gram = centred.T @ centred
+    inverse = np.linalg.inv(gram + ridge * np.trace(gram) / 3.0 * np.eye(3))
+    return 1.0 / len(channels) + np.einsum("ij,jk,ik->i", centred, inverse, centred)
+
+
+def fit_finger(channels: np.ndarray, loads_n: np.ndarray, *, ridge: float = DEFAULT_RIDGE) -> FingerModel:
+    """Fit one finger: ``channels`` (n, 3) baseline-subtracted readings under ``loads_n`` (n,) newtons.
+
+    Refused (ConfigurationError) unless the readings can say how good the fit is: at least
+    :data:`MIN_READINGS` (twice the four parameters), at :data:`MIN_LOAD_LEVELS` or more different loads (a
+    straight line through two cannot show that the response is not one), and no reading with a leverage above
+    :data:`MAX_LEVERAGE` (one reading deciding the fit alone, e.g. nearly every load the same). The model carries
+    the in-sample RMSE and the leave-one-out RMSE: each reading predicted by a fit without it.
+    """
+    channels = np.asarray(channels, dtype=float).reshape(-1, 3)
+    loads_n = np.asarray(loads_n, dtype=float).reshape(-1)
+    n = len(loads_n)
+    if not (np.all(np.isfinite(channels)) and np.all(np.isfinite(loads_n))):
+        raise ConfigurationError("calibration readings must be finite numbers")
+    if n < MIN_READINGS:
+        raise ConfigurationError(f"a finger needs at least {MIN_READINGS} readings (twice its {PARAMETERS} "
+                                 f"parameters) to fit and check the fit, got {n}")
+    levels = len(np.unique(loads_n))
+    if levels < MIN_LOAD_LEVELS:
+        raise ConfigurationError(f"a finger needs readings at {MIN_LOAD_LEVELS} or more different loads, got "
+                                 f"{levels}")
+    weights, bias = _solve(channels, loads_n, ridge)
+    leverage = _leverages(channels, ridge)
+    worst = int(np.argmax(leverage))
+    if leverage[worst] > MAX_LEVERAGE:
+        raise ConfigurationError(
+            f"ill-conditioned readings: the one at {loads_n[worst]:g} N decides the fit alone (leverage "
+            f"{leverage[worst]:.2f} > {MAX_LEVERAGE:g}); spread the loads over the range, several readings each")
     residual = channels @ weights + bias - loads_n
+    held_out = np.empty(n)
+    for index in range(n):
+        keep = np.arange(n) != index
+        loo_weights, loo_bias = _solve(channels[keep], loads_n[keep], ridge)
+        held_out[index] = channels[index] @ loo_weights + loo_bias - loads_n[index]
     return FingerModel(
         weights=(float(weights[0]), float(weights[1]), float(weights[2])),
-        bias_n=float(bias),
+        bias_n=bias,
         samples=n,
         rmse_n=float(np.sqrt(np.mean(residual**2))),
+        loo_rmse_n=float(np.sqrt(np.mean(held_out**2))),
     )
 
 

@@ -33,15 +33,15 @@ def test_interactive_session_against_the_emulator(tmp_path, monkeypatch):
         monkeypatch.setattr(calibrate_cli, "_wait_for_enter", place_load)
         result = runner.invoke(
             calibrate_app,
-            ["fingers", "--port", board.port, "--loads-n", "0,0.5,1,2", "--seconds", "0.15", "--out", str(out)],
+            ["fingers", "--port", board.port, "--seconds", "0.15", "--out", str(out)],
         )
         assert result.exit_code == 0, result.output
-        assert len(prompts) == 1 + 2 * 4
+        assert len(prompts) == 1 + 2 * 8  # the default eight loads
         fitted = FingerCalibration.load(out)
         truth = board.calibration()
     channels = tuple(board.gains * 1.5)
     assert fitted.forces_n(channels) == pytest.approx(truth.forces_n(channels), abs=0.05)
-    assert re.search(r"left: RMSE 0\.0\d\d N over 4 readings", result.output)
+    assert re.search(r"left: RMSE 0\.0\d\d N, leave-one-out 0\.0\d\d N, over 8 readings", result.output)
     assert "right: RMSE" in result.output
 
 
@@ -49,7 +49,7 @@ def test_from_csv(tmp_path):
     readings = tmp_path / "readings.csv"
     rows = ["finger,load_n,ch1,ch2,ch3"]
     for finger in ("left", "right"):
-        for load in (0.0, 0.5, 1.0, 2.0):
+        for load in (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0):
             rows.append(f"{finger},{load},{0.2 * load:.4f},{0.1 * load:.4f},{0.05 * load + 0.001:.4f}")
     readings.write_text("\n".join(rows) + "\n")
     out = tmp_path / "cal.json"
@@ -66,7 +66,7 @@ def test_from_csv(tmp_path):
         ("finger,load_n,ch1,ch2\nleft,0,0,0\n", r"readings\.csv:1: the header lacks the column\(s\) ch3"),
         ("finger,load_n,ch1,ch2,ch3\nthumb,0,0,0,0\n", "line 2: finger"),
         ("finger,load_n,ch1,ch2,ch3\nleft,heavy,0,0,0\n", "line 2: load_n"),
-        ("finger,load_n,ch1,ch2,ch3\nleft,0,0,0,0\nleft,1,1,1,1\n", "right finger"),
+        ("finger,load_n,ch1,ch2,ch3\n" + "".join(f"left,{i % 3},{i},{i},{i}\n" for i in range(8)), "right finger"),
         ("finger,load_n,ch1,ch2,ch3\n", "no readings"),
     ],
 )
@@ -85,6 +85,6 @@ def test_bad_options(tmp_path):
     result = runner.invoke(calibrate_app, ["fingers", "--out", out])
     assert result.exit_code == 2 and "either --port" in result.output
     result = runner.invoke(calibrate_app, ["fingers", "--port", "/dev/x", "--loads-n", "1,1", "--out", out])
-    assert result.exit_code == 2 and "two different loads" in result.output
+    assert result.exit_code == 2 and "at least 8 loads" in result.output
     result = runner.invoke(calibrate_app, ["fingers", "--port", "/dev/nonexistent-forte", "--out", out])
     assert result.exit_code == 4 and "no device" in result.output

@@ -20,7 +20,7 @@ from forcepool.drivers.forte import open_forte_fingers
 from forcepool.protocols.errors import ConfigurationError
 from forcepool.sim.forte_emulator import ForteBoardEmulator
 
-LOADS_N = (0.0, 0.5, 1.0, 2.0)
+LOADS_N = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 
 
 def open_while_streaming(board, opener):
@@ -91,7 +91,7 @@ def test_fit_from_emulator_readings_recovers_its_calibration(coupled):
         assert fitted.forces_n(channels) == pytest.approx(truth.forces_n(channels), abs=0.02)
         assert truth.forces_n(channels) == pytest.approx(tuple(forces), abs=1e-9)
     assert fitted.left.rmse_n < 0.02 and fitted.right.rmse_n < 0.02
-    assert fitted.left.samples == 4
+    assert fitted.left.samples == 8 and fitted.left.loo_rmse_n < 0.03
 
 
 def test_fit_recovers_exact_weights_from_clean_readings():
@@ -108,11 +108,44 @@ def test_fit_recovers_exact_weights_from_clean_readings():
     assert fitted.left.rmse_n < 1e-4
 
 
-def test_fit_needs_two_loads_per_finger():
-    with pytest.raises(ConfigurationError, match="right finger"):
-        fit_calibration([("left", (0, 0, 0), 0.0), ("left", (1, 1, 1), 1.0), ("right", (0, 0, 0), 0.0)])
+def _readings(finger, loads, seed=0, noise=2e-4):
+    """Emulator-like readings: three collinear channels (gains 0.2, 0.16, 0.12 per N) with a little noise."""
+    rng = np.random.default_rng(seed)
+    gains = np.array([0.2, 0.16, 0.12])
+    return [(finger, tuple(gains * load + rng.normal(0.0, noise, 3)), float(load)) for load in loads]
+
+
+GOOD_LOADS = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+
+
+def test_fit_needs_readings_for_each_finger():
+    with pytest.raises(ConfigurationError, match="right finger: a finger needs at least 8 readings"):
+        fit_calibration(_readings("left", GOOD_LOADS) + _readings("right", (0.0, 1.0)))
     with pytest.raises(ConfigurationError, match="left or right"):
         fit_calibration([("middle", (0, 0, 0), 0.0)])
+
+
+@pytest.mark.parametrize(("left_loads", "match"), [
+    # As many readings as parameters: an exact fit (RMSE 0) whatever the weights, so nothing checks it.
+    ((0.0, 0.5, 1.0, 2.0), r"at least 8 readings \(twice its 4 parameters\).*got 4"),
+    ((0.0, 2.0) * 4, "3 or more different loads, got 2"),
+    # Nearly every load the same: the one reading far from them alone sets the slope.
+    ((0.0,) * 8 + (0.05, 3.0), r"ill-conditioned readings: the one at 3 N decides the fit alone \(leverage 1\.00"),
+])
+def test_a_fit_that_cannot_be_checked_is_refused(left_loads, match):
+    with pytest.raises(ConfigurationError, match=match):
+        fit_calibration(_readings("left", left_loads) + _readings("right", GOOD_LOADS))
+
+
+def test_the_leave_one_out_error_is_reported_and_tells_a_bad_fit_from_a_good_one():
+    good = fit_calibration(_readings("left", GOOD_LOADS) + _readings("right", GOOD_LOADS, seed=1))
+    assert 0 < good.left.rmse_n <= good.left.loo_rmse_n < 0.005
+    # A reading taken with the wrong load on it: in-sample it hides among the others, held out it shows.
+    wrong = _readings("left", GOOD_LOADS)
+    wrong[4] = (wrong[4][0], wrong[4][1], 2.5)
+    bad = fit_calibration(wrong + _readings("right", GOOD_LOADS, seed=1))
+    assert bad.left.loo_rmse_n > 1.2 * bad.left.rmse_n and bad.left.loo_rmse_n > 0.3
+    assert FingerCalibration.from_dict(good.to_dict()).left.loo_rmse_n == pytest.approx(good.left.loo_rmse_n)
 
 
 def test_file_round_trip(tmp_path):
