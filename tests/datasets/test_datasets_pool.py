@@ -286,20 +286,30 @@ def test_commit_directory_fsyncs_the_whole_tree_and_never_overwrites(tmp_path: P
     assert (again / "x.txt").read_text() == "new" and sorted(p.name for p in final.iterdir()) == ["a", "top.txt"]
 
 
+@pytest.mark.parametrize("unlistable", ["objects", ".staging"])
 def test_an_unlistable_pool_directory_is_a_pool_error(helpers: SimpleNamespace, tmp_path: Path,
-                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+                                                     monkeypatch: pytest.MonkeyPatch, unlistable: str) -> None:
+    """Permissions do not hold for root, who runs these tests, so the refusal to list is injected (a mock)."""
+    from typer.testing import CliRunner
+
+    from forcepool.collector.cli import app
+
     pool = Pool(tmp_path)
     helpers.measure(pool, "egg")
+    (tmp_path / ".staging").mkdir(exist_ok=True)
     real_iterdir = Path.iterdir
 
     def iterdir(self: Path):  # type: ignore[no-untyped-def]
-        if self == tmp_path / "objects":
+        if self == tmp_path / unlistable:
             raise PermissionError(13, "Permission denied", str(self))
         return real_iterdir(self)
 
     monkeypatch.setattr(Path, "iterdir", iterdir)
-    with pytest.raises(PoolError, match="objects: cannot list the pool: .*Permission denied"):
-        load_pool_table(tmp_path)
+    with pytest.raises(PoolError, match=f"{unlistable}: cannot list the pool: .*Permission denied"):
+        load_pool_table(tmp_path) if unlistable == "objects" else pool.incomplete_sessions()
+    result = CliRunner().invoke(app, ["pool", "list", "--pool", str(tmp_path)])
+    assert result.exit_code == 5 and "Traceback" not in result.output
+    assert f"{unlistable}: cannot list the pool" in result.output
 
 
 @pytest.mark.parametrize("path", ["../../../../etc/hostname", "/etc/hostname", "images/../../../x.png", "link.png"])
