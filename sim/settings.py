@@ -13,6 +13,43 @@ from typing import Any
 
 from forcepool.protocols.errors import ConfigurationError
 
+#: The physical range of every setting: (low, high, whether low itself is allowed). They keep the simulation
+#: meaningful (a time step of 1e-300 s would need 1e300 steps a second) and the numbers PyBullet takes in range.
+SETTING_RANGES: dict[str, tuple[float, float, bool]] = {
+    "time_step_s": (1e-4, 0.02, True),
+    "solver_iterations": (1, 1000, True),
+    "solver_residual_threshold": (0.0, 1e-2, True),
+    "gravity_m_s2": (0.0, 50.0, True),
+    "pad_stiffness_n_per_m": (0.0, 1e6, False),
+    "pad_mass_kg": (0.0, 10.0, False),
+    "pad_contact_stiffness": (0.0, 1e7, False),
+    "pad_contact_damping": (0.0, 1e5, True),
+    "pad_friction": (0.0, 10.0, True),
+    "pad_spinning_friction_m": (0.0, 1.0, True),
+    "pad_thickness_mm": (0.0, 200.0, False),
+    "pad_depth_mm": (0.0, 200.0, False),
+    "pad_height_mm": (0.0, 200.0, False),
+    "open_gap_mm": (0.0, 500.0, False),
+    "min_gap_mm": (-1000.0, 500.0, True),
+    "gripper_speed_mm_s": (0.0, 2000.0, False),
+    "arm_accel_mm_s2": (0.0, 1e5, False),
+    "arm_max_speed_mm_s": (0.0, 2000.0, False),
+    "arm_max_force_n": (0.0, 1e5, False),
+    "carriage_mass_kg": (0.0, 100.0, False),
+    "arm_position_gain_per_s": (0.0, 1000.0, True),
+    "table_friction": (0.0, 10.0, True),
+    "grasp_height_max_mm": (0.0, 500.0, True),
+    "force_noise_n": (0.0, 10.0, True),
+    "slip_speed_threshold_mm_s": (0.0, 1000.0, True),
+    "slip_window_s": (0.0, 5.0, False),
+    "camera_width_px": (1, 4096, True),
+    "camera_height_px": (1, 4096, True),
+    "camera_fov_deg": (0.0, 179.0, False),
+    "camera_height_above_pads_mm": (0.0, 5000.0, False),
+    "camera_near_mm": (0.0, 1e4, False),
+    "camera_far_mm": (0.0, 1e5, False),
+}
+
 
 @dataclass(frozen=True)
 class SimSettings:
@@ -90,22 +127,15 @@ class SimSettings:
                     f", got {value!r}"
                 )
         problems = []
-        positive = (
-            "time_step_s", "pad_stiffness_n_per_m", "pad_mass_kg", "pad_contact_stiffness", "open_gap_mm",
-            "gripper_speed_mm_s", "arm_accel_mm_s2", "arm_max_speed_mm_s", "arm_max_force_n", "carriage_mass_kg",
-            "slip_window_s", "pad_thickness_mm", "pad_depth_mm", "pad_height_mm", "camera_fov_deg",
-        )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                problems.append(f"{name} must be positive, got {getattr(self, name)}")
-        if self.solver_iterations < 1:
-            problems.append(f"solver_iterations must be at least 1, got {self.solver_iterations}")
+        for name, (low, high, low_included) in SETTING_RANGES.items():
+            value = getattr(self, name)
+            if not ((value >= low if low_included else value > low) and value <= high):
+                problems.append(f"{name} must be in {'[' if low_included else '('}{low:g}, {high:g}], got {value!r}")
         if self.min_gap_mm >= self.open_gap_mm:
             problems.append(f"min_gap_mm ({self.min_gap_mm}) must be below open_gap_mm ({self.open_gap_mm})")
-        if self.force_noise_n < 0:
-            problems.append(f"force_noise_n must not be negative, got {self.force_noise_n}")
-        if self.camera_width_px < 1 or self.camera_height_px < 1:
-            problems.append("camera_width_px and camera_height_px must be at least 1")
+        if self.camera_near_mm >= self.camera_far_mm:
+            problems.append(f"camera_near_mm ({self.camera_near_mm}) must be below camera_far_mm "
+                            f"({self.camera_far_mm})")
         if problems:
             raise ConfigurationError("invalid sim settings: " + "; ".join(problems))
 

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.drivers.registry import open_rig
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.sim.rig import SimRig, open_sim_rig
-from forcepool.sim.settings import SimSettings
+from forcepool.sim.settings import SETTING_RANGES, SimSettings
 
 pytestmark = pytest.mark.physics
 
@@ -31,9 +33,39 @@ def test_unknown_setting_is_a_configuration_error() -> None:
         open_sim_rig(pad_stifness=100.0)
 
 
-def test_invalid_setting_value_is_a_configuration_error() -> None:
-    with pytest.raises(ConfigurationError, match="time_step_s"):
-        SimSettings(time_step_s=0.0)
+@pytest.mark.parametrize(("name", "value", "match"), [
+    ("time_step_s", 0.0, r"time_step_s must be in \[0\.0001, 0\.02\], got 0\.0"),
+    ("time_step_s", 1e-300, "time_step_s must be in"),  # 1e300 steps a second: an overflow, not a simulation
+    ("solver_iterations", 2**63 - 1, r"solver_iterations must be in \[1, 1000\]"),  # PyBullet's int overflows
+    ("force_noise_n", 1e300, "force_noise_n must be in"),
+    ("gravity_m_s2", -1e300, "gravity_m_s2 must be in"),
+    ("camera_near_mm", 3000.0, "camera_near_mm .* must be below camera_far_mm"),
+])
+def test_invalid_setting_value_is_a_configuration_error(name: str, value: float, match: str) -> None:
+    with pytest.raises(ConfigurationError, match=match):
+        SimSettings(**{name: value})
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(name=st.sampled_from(sorted(SETTING_RANGES)), value=st.one_of(
+    st.floats(), st.integers(-(2**64), 2**64), st.sampled_from([2**63 - 1, -(2**63), 1e-300, 1e300]),
+    st.booleans(), st.text(max_size=3), st.none()))
+def test_any_setting_value_opens_a_working_rig_or_is_one_clear_error(name: str, value: object) -> None:
+    """No value reaches PyBullet or the rig that it cannot take: the rig opens and places an object, or the value is
+    a ConfigurationError naming the setting."""
+    try:
+        rig = open_sim_rig(**{name: value})
+    except ConfigurationError as error:
+        assert name in str(error)
+        return
+    low, high, _low_included = SETTING_RANGES[name]
+    assert low <= value <= high  # type: ignore[operator]
+    try:
+        rig.prepare_trial(BOX)
+    except ConfigurationError as error:  # a valid rig the object does not fit (a gap narrower than the box)
+        assert "\n" not in str(error)
+    finally:
+        rig.shutdown()
 
 
 def test_settings_override_reaches_the_rig(make_rig) -> None:
