@@ -21,10 +21,13 @@ from forcepool.drivers.forte import open_forte_fingers
 from forcepool.drivers.legato import open_legato_gripper
 from forcepool.sim.forte_emulator import ForteBoardEmulator
 
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
 
 def start_emulator(*args: str, link: Path) -> subprocess.Popen[str]:
     process = subprocess.Popen(
-        ["collect", "emulate", *args, "--link", str(link)], stderr=subprocess.PIPE, text=True
+        [COLLECT, "emulate", *args, "--link", str(link)], stderr=subprocess.PIPE, text=True
     )
     deadline = time.monotonic() + 30
     while not link.is_symlink():
@@ -87,7 +90,7 @@ def test_the_emulator_stops_on_ctrl_c_and_removes_its_link(tmp_path: Path) -> No
 
 def test_bad_ids_are_one_line_and_exit_2(tmp_path: Path) -> None:
     done = subprocess.run(
-        ["collect", "emulate", "gripper", "--link", str(tmp_path / "x"), "--ids", "1,1"],
+        [COLLECT, "emulate", "gripper", "--link", str(tmp_path / "x"), "--ids", "1,1"],
         capture_output=True, text=True, timeout=60,
     )
     assert done.returncode == 2
@@ -152,7 +155,7 @@ def test_doctor_checks_a_rig_file_of_real_devices_one_by_one(gripper_link: Path,
         """.replace("\n        ", "\n")
     )
     done = subprocess.run(
-        ["collect", "doctor", "--rig", str(rig_file), "--json"],
+        [COLLECT, "doctor", "--rig", str(rig_file), "--json"],
         capture_output=True, text=True, timeout=120, env=dict(os.environ),
     )
     assert done.returncode == 4, done.stderr

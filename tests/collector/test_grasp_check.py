@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -20,10 +21,13 @@ from forcepool.datasets.pool import Pool
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import PoolError
 
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
 GELATIN_F_STAR_N = 1.75  # what teleoperation finds on the sim (m g / mu = 1.59 N)
 
 
-GRASP = ["collect", "grasp"]
+GRASP = [COLLECT, "grasp"]
 
 
 def grasp(pool: Path, *args: str) -> subprocess.CompletedProcess[str]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,10 @@ from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.drivers.registry import open_rig
 
-PENDING = ["collect", "pool", "pending"]
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
+PENDING = [COLLECT, "pool", "pending"]
 
 
 def _session(pool: Pool, object_id: str, status: str, *, reason: str | None = None, f_star_n: float | None = None,

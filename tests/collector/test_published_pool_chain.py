@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import subprocess
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
 
 # (object, mass in g, F* in N): a made-up published pool in the paper's layout, F* on the 0.25 N grid.
 ROWS = [
@@ -18,7 +22,7 @@ ROWS = [
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["collect", *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+    return subprocess.run([COLLECT, *args], capture_output=True, text=True, cwd=cwd, timeout=120)
 
 
 def test_import_of_a_published_csv_then_a_baseline_prints_the_mae_table(tmp_path: Path) -> None:

@@ -5,8 +5,12 @@ from __future__ import annotations
 import os
 import select
 import subprocess
+import sys
 import time
 from pathlib import Path
+
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
 
 
 def read_until(fd: int, text: str, timeout_s: float = 120.0) -> str:
@@ -27,7 +31,7 @@ def test_a_run_that_needs_teleoperation_offers_it_and_a_no_keeps_exit_3(tmp_path
     master, slave = os.openpty()
     env = dict(os.environ, COLUMNS="120", TERM="xterm")
     process = subprocess.Popen(
-        ["collect", "run", "--object", "pudding_box", "--trials", "1", "--force-limit-n", "2.5", "--pool",
+        [COLLECT, "run", "--object", "pudding_box", "--trials", "1", "--force-limit-n", "2.5", "--pool",
          str(tmp_path / "pool")],
         stdin=slave, stdout=slave, stderr=slave, env=env, cwd=tmp_path, close_fds=True,
     )

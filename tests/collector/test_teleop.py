@@ -30,10 +30,13 @@ from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import ConfigurationError
 
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
 
 def teleop(tmp_path: Path, script: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        ["collect", "teleop", "--pool", str(tmp_path / "pool"), *args],
+        [COLLECT, "teleop", "--pool", str(tmp_path / "pool"), *args],
         input=script, capture_output=True, text=True, timeout=300, cwd=tmp_path,
     )
 
@@ -318,7 +321,7 @@ def test_quit_before_a_lift_leaves_nothing_and_quit_mid_lift_lowers_and_keeps_it
 
     # Ctrl-C during a lift: the arm lowers, the gripper opens, the lift is kept as aborted, exit 130.
     process = subprocess.Popen(
-        ["collect", "teleop", "--pool", str(pool_dir), "--object", "gelatin_box"],
+        [COLLECT, "teleop", "--pool", str(pool_dir), "--object", "gelatin_box"],
         stdin=subprocess.PIPE, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path,
     )
     assert process.stdin is not None and process.stderr is not None

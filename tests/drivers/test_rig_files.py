@@ -21,6 +21,9 @@ from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.drivers.rig_file import load_rig_file, open_rig_spec, resolve_rig_spec
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
 LAB_MODULE = '''
 """A lab's own devices, for the entry point tests."""
 import numpy as np
@@ -245,7 +248,7 @@ def run_collect(*args: str, pythonpath: Path | None = None) -> subprocess.Comple
     env = dict(os.environ, COLUMNS="200")
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
-    return subprocess.run(["collect", *args], capture_output=True, text=True, env=env, timeout=120)
+    return subprocess.run([COLLECT, *args], capture_output=True, text=True, env=env, timeout=120)
 
 
 def test_doctor_reports_every_device_of_a_rig_file(lab_package: Path, tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,11 +18,14 @@ from forcepool.datasets.pool import Pool
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.sim.emulated_rig import LEFT_ID, RIGHT_ID, open_emulated_rig
 
+#: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
+COLLECT = str(Path(sys.executable).with_name("collect"))
+
 pytestmark = pytest.mark.physics
 
 
 def collect_json(*args: str) -> dict:
-    done = subprocess.run(["collect", *args, "--json"], capture_output=True, text=True, timeout=600)
+    done = subprocess.run([COLLECT, *args, "--json"], capture_output=True, text=True, timeout=600)
     assert done.returncode in (0, 3, 4), done.stderr
     return json.loads(done.stdout)
 
