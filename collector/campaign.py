@@ -30,19 +30,11 @@ from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.collector.verification import Verification, VerificationLift, lift_held, verify_label
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.interfaces import PhysicalObject, Rig
 from forcepool.protocols.errors import PoolError
 
 _log = logging.getLogger(__name__)
-
-
-class CampaignStatus:
-    """How a campaign ended (the session record's status)."""
-
-    MEASURED = "measured"
-    NEEDS_TELEOP = "needs_teleop"
-    DEVICE_FAULT = "device_fault"  # a device failed: the rig needs a look, not the object teleoperation
-    ABORTED = "aborted"
 
 
 @dataclass
@@ -145,7 +137,7 @@ def run_campaign(
     committed to the pool however the campaign ends, an interrupt included; a KeyboardInterrupt is re-raised after
     the session is safely written.
     """
-    result = CampaignResult(obj.id, CampaignStatus.NEEDS_TELEOP, None, None)
+    result = CampaignResult(obj.id, SessionStatus.NEEDS_TELEOP, None, None)
     started_at = utc_now()
     interrupted = False
     log_lost: PoolError | None = None
@@ -170,7 +162,7 @@ def run_campaign(
                 if summary.status != Outcome.MEASURED.value:
                     break
             _conclude(result, params, interrupted)
-            if result.status == CampaignStatus.MEASURED and params.verify:
+            if result.status == SessionStatus.MEASURED and params.verify:
                 interrupted = _verify(result, params, trials, on_verification_lift)
         except KeyboardInterrupt:
             # A second Ctrl-C, or one raised by a callback: keep what was measured so far.
@@ -387,18 +379,18 @@ def _conclude(result: CampaignResult, params: ProtocolParams, interrupted: bool)
     verification = result.verification
     result.f_star_n = None
     if interrupted:
-        result.status = CampaignStatus.ABORTED
+        result.status = SessionStatus.ABORTED
         result.failure_reason = "interrupted by the operator"
     elif failed:
-        result.status = CampaignStatus.DEVICE_FAULT if failed[0].status == Outcome.DEVICE_FAULT.value \
-            else CampaignStatus.NEEDS_TELEOP
+        result.status = SessionStatus.DEVICE_FAULT if failed[0].status == Outcome.DEVICE_FAULT.value \
+            else SessionStatus.NEEDS_TELEOP
         result.failure_reason = f"trial {failed[0].index}: {failed[0].status}: {failed[0].reason}"
     elif len(result.trials) == params.trials:
-        result.status = CampaignStatus.MEASURED
+        result.status = SessionStatus.MEASURED
         result.f_star_protocol_n = aggregate_force_n(result.trial_forces_n, params)
         if verification is not None and not verification.verified:
-            result.status = CampaignStatus.DEVICE_FAULT if verification.ended == LiftOutcome.DEVICE_FAULT.value \
-                else CampaignStatus.NEEDS_TELEOP
+            result.status = SessionStatus.DEVICE_FAULT if verification.ended == LiftOutcome.DEVICE_FAULT.value \
+                else SessionStatus.NEEDS_TELEOP
             result.failure_reason = f"the label {result.f_star_protocol_n:g} N could not be verified: " \
                                     f"{verification.reason}"
         elif verification is not None:

@@ -13,7 +13,7 @@ from rich.table import Table
 
 from forcepool.collector.analysis_cli import evaluate_command, log_app, report_command
 from forcepool.collector.calibrate_cli import calibrate_app
-from forcepool.collector.campaign import CampaignInterrupted, CampaignResult, CampaignStatus, run_campaign
+from forcepool.collector.campaign import CampaignInterrupted, CampaignResult, run_campaign
 from forcepool.collector.cli_options import (
     CatalogOption,
     JsonOption,
@@ -42,6 +42,7 @@ from forcepool.collector.pool_data_cli import check_command, describe_command, e
 from forcepool.collector.teleop_cli import offer_teleop, pending_command, teleop_command
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
 from forcepool.protocols.errors import ConfigurationError
@@ -160,9 +161,9 @@ def run(
     else:
         _out.print(summary_table(result))
         _out.print(f"session: {result.session_dir}")
-    if result.status == CampaignStatus.MEASURED:
+    if result.status == SessionStatus.MEASURED:
         return EXIT_OK
-    if result.status == CampaignStatus.DEVICE_FAULT:
+    if result.status == SessionStatus.DEVICE_FAULT:
         if not json_output:
             _err.print(f"{obj.id}: a device failed: {result.failure_reason} (check the rig with collect doctor, then "
                        "measure it again)", markup=False)

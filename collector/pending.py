@@ -11,15 +11,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from forcepool.collector.protocol import Outcome
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import PoolError
 
-NEEDS_TELEOP = "needs_teleop"
-DEVICE_FAULT = "device_fault"
 #: What to do next, by the status of the session that failed.
-NEXT_STEPS = {NEEDS_TELEOP: "measure it by hand (collect teleop)",
-              DEVICE_FAULT: "check the rig (collect doctor), then collect run again"}
-MEASURED = "measured"
+NEXT_STEPS = {SessionStatus.NEEDS_TELEOP: "measure it by hand (collect teleop)",
+              SessionStatus.DEVICE_FAULT: "check the rig (collect doctor), then collect run again"}
 
 
 @dataclass(frozen=True)
@@ -42,7 +41,7 @@ class PendingObject:
     failed_status: str | None
     previous_f_star_n: float | None
     attempts_since: int
-    status: str = NEEDS_TELEOP
+    status: str = SessionStatus.NEEDS_TELEOP
 
     @property
     def next_step(self) -> str:
@@ -69,11 +68,11 @@ def pending_objects(pool: Pool) -> list[PendingObject]:
             continue
         last_failure = failures[-1]
         later = sessions[last_failure + 1:]
-        if any(s.status == MEASURED for s in later):
+        if any(s.status == SessionStatus.MEASURED for s in later):
             continue
         failed = sessions[last_failure]
-        failed_trials = [t for t in failed.trials if t.status != MEASURED]
-        earlier = [s for s in sessions[:last_failure] if s.status == MEASURED]
+        failed_trials = [t for t in failed.trials if t.status != Outcome.MEASURED]
+        earlier = [s for s in sessions[:last_failure] if s.status == SessionStatus.MEASURED]
         obj = failed.object
         pending.append(PendingObject(
             object_id=object_id,

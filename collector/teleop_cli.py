@@ -46,6 +46,7 @@ from forcepool.collector.teleop_session import (
     run_teleop,
 )
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
 
 TELEOP_HELP = f"""Find an object's F* by hand: an interactive session with a live display on the rig.
@@ -218,7 +219,7 @@ def pending_command(pool: Path = PoolOption, json_output: bool = JsonOption) -> 
             f"{p.previous_f_star_n:.2f}" if p.previous_f_star_n is not None else "", p.next_step,
         )
     out_console.print(table)
-    by_hand = [p for p in pending if p.status == "needs_teleop"]
+    by_hand = [p for p in pending if p.status == SessionStatus.NEEDS_TELEOP]
     if by_hand:
         out_console.print(f"measure one by hand: collect teleop --object {by_hand[0].object_id} --pool {pool}",
                           markup=False)

@@ -62,6 +62,7 @@ from forcepool.collector.teleop import (
 from forcepool.collector.trial import STATE_LOG_PERIOD_S, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import ConfigurationError
 
@@ -74,8 +75,8 @@ KEY_HELP = "o/c open/close 1 mm (O/C 5 mm)  +/- force 0.25 N  u lift  d lower  a
 class TeleopStatus:
     """How a teleop session ended."""
 
-    MEASURED = "measured"  # F* accepted with the evidence; session recorded
-    ABORTED = "aborted"  # ended without an F* after at least one lift; session recorded with the lifts
+    MEASURED = SessionStatus.MEASURED  # F* accepted with the evidence; session recorded
+    ABORTED = SessionStatus.ABORTED  # ended without an F* after at least one lift; session recorded with the lifts
     NOTHING_RECORDED = "nothing_recorded"  # ended before the first lift; no session
 
 

@@ -47,6 +47,7 @@ from typing import Any
 
 from forcepool.datasets.import_pool import EXPFORCE_COLUMNS
 from forcepool.datasets.pool import Pool, SessionRecord, fsync_path, fsync_tree, load_pool_table
+from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -325,7 +326,7 @@ def export_pool(
         if object_id in exported_sessions:
             continue
         statuses = {s.status for s in sessions}
-        (summary.needs_teleop if "needs_teleop" in statuses else summary.aborted).append(object_id)
+        (summary.needs_teleop if SessionStatus.NEEDS_TELEOP in statuses else summary.aborted).append(object_id)
     if not exported_sessions:
         raise ConfigurationError(f"{pool.root}: no object with an F* to export"
                                  + (f" ({len(summary.needs_teleop)} need teleoperation)" if summary.needs_teleop

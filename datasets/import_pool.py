@@ -28,6 +28,7 @@ from typing import Any
 from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_MAX_CHARS, Catalog, load_catalog
 from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBatch, SessionBuilder, pool_lock
+from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -274,7 +275,7 @@ def _record(row: ImportRow, builder: SessionBuilder, catalog: Catalog, now: str,
     return {
         "object": _snapshot(row, catalog), "protocol": dict(IMPORTED_PROTOCOL),
         "rig": {"name": "unknown"}, "seed": 0, "started_at": now, "ended_at": now,
-        "source": IMPORTED_SOURCE, "status": "measured",
+        "source": IMPORTED_SOURCE, "status": SessionStatus.MEASURED,
         "f_star_n": row.f_star_n, "failure_reason": None, "trials": [], "image": image,
         "imported_from": {"format": "expforce-csv", "file": str(csv_path.absolute()),
                           "sha256": sha256, "line": row.line, "object": row.object_name,

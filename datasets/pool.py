@@ -49,6 +49,7 @@ if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table 
 
 from forcepool.datasets._json import json_default
 from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_RE
+from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import PoolError
 
 __all__ = [
@@ -80,7 +81,7 @@ SESSION_FILE = "session.json"
 STAGING_DIR = ".staging"
 OBJECTS_DIR = "objects"
 SESSIONS_DIR = "sessions"
-SESSION_STATUSES = ("measured", "needs_teleop", "device_fault", "aborted")
+SESSION_STATUSES = tuple(status.value for status in SessionStatus)
 #: The source of sessions brought in from a published pool: no trials, no logs, an optional session-level image.
 IMPORTED_SOURCE = "imported"
 POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n", "f_star_verified",
@@ -160,7 +161,7 @@ def validate_record(record: Mapping[str, Any], where: str = "session record", *,
         raise PoolError(f"{where}: 'status' must be one of {', '.join(SESSION_STATUSES)}, got {record['status']!r}")
     if not record["source"]:
         raise PoolError(f"{where}: 'source' must not be empty")
-    if record["status"] == "measured" and record["f_star_n"] is None:
+    if record["status"] == SessionStatus.MEASURED and record["f_star_n"] is None:
         raise PoolError(f"{where}: a 'measured' session needs 'f_star_n'")
     f_star_n = record["f_star_n"]
     if f_star_n is not None and not (math.isfinite(f_star_n) and 0 <= f_star_n <= MAX_FORCE_N):
@@ -343,10 +344,9 @@ class SessionRecord:
     record: dict[str, Any]
 
     @property
-    def status(self) -> str:
-        """"measured", "needs_teleop", "device_fault" (a device failed: check the rig, then measure again) or
-        "aborted"."""
-        return str(self.record["status"])
+    def status(self) -> SessionStatus:
+        """How the session ended (see SessionStatus)."""
+        return SessionStatus(self.record["status"])
 
     @property
     def f_star_n(self) -> float | None:
@@ -765,7 +765,7 @@ class Pool:
 
     def latest_successful(self, object_id: str) -> SessionRecord | None:
         """The newest session of object_id with status "measured", or None."""
-        measured = [s for s in self.sessions(object_id) if s.status == "measured"]
+        measured = [s for s in self.sessions(object_id) if s.status == SessionStatus.MEASURED]
         return measured[-1] if measured else None
 
     def incomplete_sessions(self) -> list[Path]:
@@ -803,7 +803,7 @@ def load_pool_table(root: Path) -> pd.DataFrame:
     rows = []
     for object_id in pool.object_ids():
         sessions = pool.sessions(object_id)
-        measured = [s for s in sessions if s.status == "measured"]
+        measured = [s for s in sessions if s.status == SessionStatus.MEASURED]
         if not measured:
             continue
         latest = measured[-1]

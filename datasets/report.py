@@ -28,6 +28,7 @@ import numpy as np
 
 from forcepool.datasets.catalog import CATEGORIES
 from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 if TYPE_CHECKING:  # pandas and matplotlib are imported when used
@@ -119,7 +120,7 @@ def category_table(pool_root: Path) -> pd.DataFrame:
     failed: set[str] = set()
     for session in sessions:  # oldest first: the latest snapshot wins
         category[session.object_id] = _category_of(session.object.get("category"))
-        if session.status == "needs_teleop":
+        if session.status == SessionStatus.NEEDS_TELEOP:
             failed.add(session.object_id)
     f_star = dict(zip(measured["id"], measured["f_star_n"].astype(float), strict=True))
     source = dict(zip(measured["id"], measured["source"], strict=True))

@@ -12,11 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import Observation, State, TrialMachine
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.records import SessionStatus
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.drivers.registry import open_rig
 from forcepool.protocols.errors import DeviceFaultError, PoolError
@@ -31,7 +32,7 @@ def test_a_campaign_records_every_trial_and_its_log(tmp_path: Path, mustard) -> 
     pool = Pool(tmp_path / "pool")
     with open_rig("sim", seed=3) as rig:
         result = run_campaign(rig, mustard, ProtocolParams(trials=2), pool, seed=3)
-    assert result.status == CampaignStatus.MEASURED
+    assert result.status == SessionStatus.MEASURED
     [session] = pool.sessions("mustard")
     assert session.dir == result.session_dir
     assert session.record["protocol"]["version"] == "2"
@@ -120,7 +121,7 @@ def test_a_device_fault_ends_the_trial_safely_and_is_recorded(tmp_path: Path, mu
         result = run_campaign(rig, mustard, ProtocolParams(), pool, seed=0)
         assert rig.arm.read_height_mm() == pytest.approx(0.0, abs=0.5)
     # A device fault is its own status: the rig needs a look, not the object teleoperation.
-    assert result.status == CampaignStatus.DEVICE_FAULT
+    assert result.status == SessionStatus.DEVICE_FAULT
     assert [t.status for t in result.trials] == ["device_fault"]
     assert "overload" in result.failure_reason
     assert pool.sessions("mustard")[0].record["failure_reason"] == result.failure_reason
@@ -214,7 +215,7 @@ def test_a_short_object_slides_out_and_is_recorded_as_dropped(tmp_path: Path) ->
     )
     with open_rig("sim", seed=0) as rig:
         result = run_campaign(rig, puck, ProtocolParams(), Pool(tmp_path / "pool"), seed=0)
-    assert result.status == CampaignStatus.NEEDS_TELEOP
+    assert result.status == SessionStatus.NEEDS_TELEOP
     assert [t.status for t in result.trials] == ["dropped"]
     assert "lost" in result.failure_reason
 

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import pytest
 
-from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 from forcepool.datasets.known_need import CLEARANCE_N, STEP_N, KnownNeedObject, known_need_objects
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import open_rig
 
 pytestmark = pytest.mark.physics
@@ -40,7 +41,7 @@ def test_the_objects_cover_the_ranges() -> None:
 def test_every_verified_label_is_the_smallest_level_that_holds(tmp_path: Path, known: KnownNeedObject) -> None:
     with open_rig("sim", seed=3) as rig:
         result = run_campaign(rig, known.obj, ProtocolParams(), Pool(tmp_path / "pool"), seed=3)
-    assert result.status == CampaignStatus.MEASURED, result.failure_reason
+    assert result.status == SessionStatus.MEASURED, result.failure_reason
     verification = result.verification
     assert verification is not None and verification.verified
     expected_n = known.right_label_n

@@ -10,10 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import open_rig
 
 GRAVITY_M_S2 = 9.81
@@ -44,7 +45,7 @@ def test_campaign_f_star_is_the_smallest_level_at_or_above_m_g_over_mu(
     params = ProtocolParams(force_limit_n=FORCE_LIMIT_N)
     with open_rig("sim", seed=7, force_limit_n=FORCE_LIMIT_N) as rig:
         result = run_campaign(rig, obj, params, Pool(tmp_path / "pool"), seed=7)
-    assert result.status == CampaignStatus.MEASURED, result.failure_reason
+    assert result.status == SessionStatus.MEASURED, result.failure_reason
     expected_n = ceil_to_step(mass_g / 1000.0 * GRAVITY_M_S2 / friction, 0.25)
     assert result.verified
     assert result.f_star_n == pytest.approx(expected_n), (result.f_star_n, expected_n, result.f_star_protocol_n)

@@ -9,11 +9,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.pending import pending_objects
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import open_rig
 
 #: The installed entry point of this environment (a bare ``collect`` would be whatever PATH finds first).
@@ -73,7 +74,7 @@ def test_a_campaign_that_fails_on_the_sim_is_pending_with_its_reason(tmp_path: P
     bleach = load_catalog().get("bleach_cleanser")  # m g / mu = 12.3 N, above this force limit
     with open_rig("sim", seed=0, force_limit_n=3.0) as rig:
         result = run_campaign(rig, bleach, ProtocolParams(trials=1, force_limit_n=3.0), pool, seed=0)
-    assert result.status == CampaignStatus.NEEDS_TELEOP
+    assert result.status == SessionStatus.NEEDS_TELEOP
     [pending] = pending_objects(pool)
     assert pending.object_id == "bleach_cleanser"
     assert pending.reason == result.failure_reason and pending.failed_status == result.trials[-1].status

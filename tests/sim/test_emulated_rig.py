@@ -10,11 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import Observation, State, TrialMachine
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.sim.emulated_rig import LEFT_ID, RIGHT_ID, open_emulated_rig
 
@@ -85,7 +86,7 @@ def test_a_servo_overload_mid_lift_is_a_device_fault_and_leaves_torque_off(tmp_p
         result = run_campaign(rig, gelatin, ProtocolParams(trials=1), Pool(tmp_path / "pool"), seed=1, on_step=on_step)
         assert injected
         torque = [rig.servos.register(i, "torque_enable") for i in (LEFT_ID, RIGHT_ID)]
-    assert result.status == CampaignStatus.DEVICE_FAULT
+    assert result.status == SessionStatus.DEVICE_FAULT
     [trial] = result.trials
     assert trial.status == "device_fault"
     assert "overload" in (trial.reason or "")

@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forcepool.collector.campaign import CampaignStatus, run_campaign
+from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.interfaces import PhysicalObject
 from forcepool.drivers.registry import open_rig
 from forcepool.sim._pybullet import pb
@@ -138,6 +139,6 @@ def test_the_catalog_straw_is_measured_end_to_end(tmp_path: Path) -> None:
     with open_rig("sim", seed=0) as rig:
         result = run_campaign(rig, straw, ProtocolParams(trials=1), Pool(tmp_path / "pool"), seed=0)
     assert [trial.status for trial in result.trials] == ["measured"], result.failure_reason
-    assert result.status == CampaignStatus.MEASURED
+    assert result.status == SessionStatus.MEASURED
     # m g / mu is 0.02 N: the grasp holds at the protocol's first force level.
     assert result.f_star_n == pytest.approx(0.25)
