@@ -11,7 +11,8 @@ from rich.table import Table
 from rich.text import Text
 
 from forcepool.collector.campaign import CampaignResult, TrialSummary
-from forcepool.collector.protocol import Observation, TrialMachine
+from forcepool.collector.machine_io import Observation
+from forcepool.collector.protocol import TrialMachine
 from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 
 

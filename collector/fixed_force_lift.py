@@ -24,8 +24,9 @@ import math
 from dataclasses import dataclass
 
 from forcepool.collector.grip import ForceHold, GripWatch
+from forcepool.collector.machine_io import MoveArm, Observation
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import MoveArm, Observation, ProtocolMachine
+from forcepool.collector.protocol import ProtocolMachine
 from forcepool.protocols.errors import ConfigurationError
 
 #: How many speed steps the lift's ramp takes (each a MoveArm at a higher speed).

@@ -14,12 +14,9 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
+from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ForceHoldSettings, ProtocolParams
-
-if TYPE_CHECKING:  # the machines import this module; Observation is only a type here
-    from forcepool.collector.protocol import Observation
 
 
 @dataclass

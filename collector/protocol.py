@@ -17,10 +17,20 @@ timeouts, the common states and the exit); :class:`TrialMachine` is the trial on
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Union
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar
 
 from forcepool.collector.grip import ForceHold, GripWatch
+from forcepool.collector.machine_io import (
+    CaptureImage,
+    Command,
+    Event,
+    MoveArm,
+    Observation,
+    SetGap,
+    StopArm,
+    ZeroTactile,
+)
 from forcepool.collector.params import ProtocolParams
 
 
@@ -50,70 +60,6 @@ class Outcome(str, enum.Enum):
     DEVICE_FAULT = "device_fault"
     TIMEOUT = "timeout"
     ABORTED = "aborted"
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the rig reports at one control step.
-
-    finger_forces_n: normal force per finger (left, right); slip: the tactile slip flag; gap_mm: the measured gap;
-    height_mm: the arm height above the grasp pose; device_fault: a description when a device failed this step.
-    """
-
-    t_s: float
-    finger_forces_n: tuple[float, float]
-    slip: bool
-    gap_mm: float
-    height_mm: float
-    device_fault: str | None = None
-
-    @property
-    def grasp_force_n(self) -> float:
-        """The sum of both fingers' normal forces."""
-        return self.finger_forces_n[0] + self.finger_forces_n[1]
-
-
-@dataclass(frozen=True)
-class SetGap:
-    """Command the gripper to this gap."""
-
-    gap_mm: float
-
-
-@dataclass(frozen=True)
-class MoveArm:
-    """Move the arm to this height at this speed."""
-
-    height_mm: float
-    speed_mm_s: float
-
-
-@dataclass(frozen=True)
-class StopArm:
-    """Stop the arm where it is."""
-
-
-@dataclass(frozen=True)
-class ZeroTactile:
-    """Take the tactile sensors' current reading as their zero."""
-
-
-@dataclass(frozen=True)
-class CaptureImage:
-    """Take the pre-grasp image."""
-
-
-Command = Union[SetGap, MoveArm, StopArm, ZeroTactile, CaptureImage]
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something worth logging: kind is transition, slip, tighten, contact, start_force or outcome."""
-
-    t_s: float
-    kind: str
-    text: str
-    fields: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -37,18 +37,18 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 from forcepool.collector.grip import ForceHold, GripWatch
-from forcepool.collector.params import ForceHoldSettings, ProtocolParams
-from forcepool.collector.protocol import (
+from forcepool.collector.machine_io import (
     CaptureImage,
     Command,
     Event,
     MoveArm,
     Observation,
-    SetDown,
     SetGap,
     StopArm,
     ZeroTactile,
 )
+from forcepool.collector.params import ForceHoldSettings, ProtocolParams
+from forcepool.collector.protocol import SetDown
 from forcepool.protocols.errors import ConfigurationError
 
 #: The command words, in the order the help lists them.

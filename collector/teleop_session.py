@@ -48,8 +48,8 @@ from rich.text import Text
 from forcepool.collector.campaign import physical_object, utc_now
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker, QueuedTrialLog
+from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import Observation
 from forcepool.collector.teleop import (
     KEYS,
     Evidence,

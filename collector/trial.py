@@ -15,17 +15,8 @@ from typing import Callable, Protocol
 import numpy as np
 
 from forcepool.collector.interrupts import OperatorInterrupt
-from forcepool.collector.protocol import (
-    CaptureImage,
-    Command,
-    MoveArm,
-    Observation,
-    SetGap,
-    StopArm,
-    TrialMachine,
-    TrialResult,
-    ZeroTactile,
-)
+from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
+from forcepool.collector.protocol import TrialMachine, TrialResult
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import DeviceError
 

@@ -10,16 +10,8 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from forcepool.collector.protocol import (
-    CaptureImage,
-    Command,
-    MoveArm,
-    Observation,
-    SetGap,
-    StopArm,
-    TrialMachine,
-    ZeroTactile,
-)
+from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
+from forcepool.collector.protocol import TrialMachine
 
 
 @dataclass

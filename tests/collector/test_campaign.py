@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 from forcepool.collector.campaign import run_campaign
+from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import Observation, State, TrialMachine
+from forcepool.collector.protocol import State, TrialMachine
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool, load_pool_table
 from forcepool.datasets.records import SessionStatus

@@ -7,18 +7,9 @@ import math
 
 import pytest
 
+from forcepool.collector.machine_io import CaptureImage, MoveArm, Observation, SetGap, StopArm, ZeroTactile
 from forcepool.collector.params import ProtocolParams, ceil_to_step
-from forcepool.collector.protocol import (
-    CaptureImage,
-    MoveArm,
-    Observation,
-    Outcome,
-    SetGap,
-    State,
-    StopArm,
-    TrialMachine,
-    ZeroTactile,
-)
+from forcepool.collector.protocol import Outcome, State, TrialMachine
 from forcepool.protocols.errors import ConfigurationError
 
 

@@ -8,8 +8,9 @@ import itertools
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from forcepool.collector.machine_io import SetGap
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import Outcome, SetGap, State, TrialMachine
+from forcepool.collector.protocol import Outcome, State, TrialMachine
 
 plants = st.fixed_dictionaries(
     {

@@ -1,0 +1,75 @@
+"""What a measurement machine reads and returns, with no I/O: the :class:`Observation` of one control step in, the
+commands for the rig and the :class:`Event` records for the log out. The trial, the fixed-force lift and
+teleoperation speak it; the runner turns it into device calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Union
+
+__all__ = ["CaptureImage", "Command", "Event", "MoveArm", "Observation", "SetGap", "StopArm", "ZeroTactile"]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the rig reports at one control step.
+
+    finger_forces_n: normal force per finger (left, right); slip: the tactile slip flag; gap_mm: the measured gap;
+    height_mm: the arm height above the grasp pose; device_fault: a description when a device failed this step.
+    """
+
+    t_s: float
+    finger_forces_n: tuple[float, float]
+    slip: bool
+    gap_mm: float
+    height_mm: float
+    device_fault: str | None = None
+
+    @property
+    def grasp_force_n(self) -> float:
+        """The sum of both fingers' normal forces."""
+        return self.finger_forces_n[0] + self.finger_forces_n[1]
+
+
+@dataclass(frozen=True)
+class SetGap:
+    """Command the gripper to this gap."""
+
+    gap_mm: float
+
+
+@dataclass(frozen=True)
+class MoveArm:
+    """Move the arm to this height at this speed."""
+
+    height_mm: float
+    speed_mm_s: float
+
+
+@dataclass(frozen=True)
+class StopArm:
+    """Stop the arm where it is."""
+
+
+@dataclass(frozen=True)
+class ZeroTactile:
+    """Take the tactile sensors' current reading as their zero."""
+
+
+@dataclass(frozen=True)
+class CaptureImage:
+    """Take the pre-grasp image."""
+
+
+Command = Union[SetGap, MoveArm, StopArm, ZeroTactile, CaptureImage]
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something worth logging: kind is transition, slip, tighten, contact, start_force or outcome."""
+
+    t_s: float
+    kind: str
+    text: str
+    fields: dict[str, Any] = field(default_factory=dict)
