@@ -155,7 +155,7 @@ def evaluate_command(
         read_predictions,
         write_scores_csv,
     )
-    from forcepool.datasets.pool import load_pool_table
+    from forcepool.datasets.pool_table import load_pool_table
 
     if (predictions is None) == (baseline is None):
         raise ConfigurationError("give either --predictions FILE or --baseline NAME (one of them)")

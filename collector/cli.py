@@ -41,7 +41,8 @@ from forcepool.collector.grasp_cli import grasp_command
 from forcepool.collector.pool_data_cli import check_command, describe_command, export_command, import_command
 from forcepool.collector.teleop_cli import offer_teleop, pending_command, teleop_command
 from forcepool.datasets.catalog import load_catalog
-from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec

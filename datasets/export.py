@@ -46,7 +46,8 @@ from pathlib import Path
 from typing import Any
 
 from forcepool.datasets.import_pool import EXPFORCE_COLUMNS
-from forcepool.datasets.pool import Pool, SessionRecord, fsync_path, fsync_tree, load_pool_table
+from forcepool.datasets.pool import Pool, SessionRecord, fsync_path, fsync_tree
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import ConfigurationError, PoolError
 

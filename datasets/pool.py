@@ -42,10 +42,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, Iterator
-
-if TYPE_CHECKING:  # pandas costs a third of a second to import: only the table readers load it
-    import pandas as pd
+from typing import Any, Iterator
 
 from forcepool.datasets._json import json_default
 from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_RE
@@ -55,7 +52,6 @@ from forcepool.protocols.errors import PoolError
 __all__ = [
     "FORMAT_VERSION",
     "IMPORTED_SOURCE",
-    "POOL_TABLE_COLUMNS",
     "Pool",
     "SessionBatch",
     "SessionBuilder",
@@ -67,7 +63,6 @@ __all__ = [
     "fsync_path",
     "finish_batches",
     "fsync_tree",
-    "load_pool_table",
     "new_session_id",
     "pending_batches",
     "validate_record",
@@ -84,8 +79,6 @@ SESSIONS_DIR = "sessions"
 SESSION_STATUSES = tuple(status.value for status in SessionStatus)
 #: The source of sessions brought in from a published pool: no trials, no logs, an optional session-level image.
 IMPORTED_SOURCE = "imported"
-POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n", "f_star_verified",
-                      "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
 _RESERVED_KEYS = ("session_id", "format_version")
 _RECORD_KEYS: dict[str, tuple[type, ...]] = {
     "object": (dict,), "protocol": (dict,), "rig": (dict,), "seed": (int,), "started_at": (str,),
@@ -778,46 +771,3 @@ class Pool:
         if not staging.is_dir():
             return []
         return sorted(p for p in _list_dir(staging) if p.is_dir())
-
-
-def load_pool_table(root: Path) -> pd.DataFrame:
-    """One row per object's latest successful ("measured") session, sorted by id.
-
-    Columns (see POOL_TABLE_COLUMNS): id, name, category (one of the catalog's, or "unknown" for an imported object
-    the catalog does not know), mass_g, description (the latest one given with ``collect pool describe``, else the
-    session's catalog snapshot's), image_path (absolute path of the first trial's image, or an imported session's
-    image; str or None), f_star_n (N), f_star_verified (whether lifts prove it, see SessionRecord.verified),
-    trial_forces_n (the trials' forces in N; empty for an imported session),
-    source, session_id, started_at, ended_at, n_sessions (all sessions of the object, whatever their status). An
-    empty pool gives an empty DataFrame with these columns; a root that does not exist is a PoolError (most likely
-    a wrong path).
-    """
-    import pandas as pd
-
-    from forcepool.datasets.descriptions import latest_descriptions
-
-    pool = Pool(Path(root))
-    if not pool.root.exists():
-        raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
-    described = latest_descriptions(pool.root)
-    rows = []
-    for object_id in pool.object_ids():
-        sessions = pool.sessions(object_id)
-        measured = [s for s in sessions if s.status == SessionStatus.MEASURED]
-        if not measured:
-            continue
-        latest = measured[-1]
-        obj = latest.object
-        trials = latest.trials
-        image = latest.image_path
-        description = described[object_id].text if object_id in described else obj.get("description", "")
-        rows.append({
-            "id": object_id, "name": obj.get("name"), "category": obj.get("category"),
-            "mass_g": obj.get("mass_g"), "description": description,
-            "image_path": None if image is None else str(image), "f_star_n": latest.f_star_n,
-            "f_star_verified": latest.verified,
-            "trial_forces_n": [t.force_n for t in trials if t.force_n is not None],
-            "source": latest.source, "session_id": latest.session_id, "started_at": latest.started_at,
-            "ended_at": latest.ended_at, "n_sessions": len(sessions),
-        })
-    return pd.DataFrame(rows, columns=POOL_TABLE_COLUMNS)

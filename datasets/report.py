@@ -27,7 +27,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from forcepool.datasets.catalog import CATEGORIES
-from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import ConfigurationError, PoolError
 

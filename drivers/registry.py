@@ -23,10 +23,6 @@ _log = logging.getLogger(__name__)
 
 ENTRY_POINT_GROUP = "forcepool.rigs"
 
-BUILTIN_RIGS: dict[str, str] = {
-    "sim": "forcepool.sim.rig:open_sim_rig",
-    "emulated": "forcepool.sim.emulated_rig:open_emulated_rig",
-}
 
 DEVICE_KINDS = ("gripper", "tactile", "camera", "arm")
 
@@ -62,8 +58,10 @@ def _with_entry_points(builtin: dict[str, str], group: str) -> dict[str, str]:
 
 
 def available_rigs() -> dict[str, str]:
-    """Every rig name known here, built-in and from entry points, with its ``module:factory`` target."""
-    return _with_entry_points(BUILTIN_RIGS, ENTRY_POINT_GROUP)
+    """Every rig name known here, with its ``module:factory`` target. All come from entry points: forcepool's own
+    ``sim`` and ``emulated`` (declared in its pyproject.toml, so that this package never names the simulation) and
+    any other package's."""
+    return _with_entry_points({}, ENTRY_POINT_GROUP)
 
 
 def available_backends(kind: str) -> dict[str, str]:

@@ -17,7 +17,8 @@ from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.protocol import State, TrialMachine
 from forcepool.datasets.catalog import load_catalog
-from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.records import SessionStatus
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.drivers.registry import open_rig

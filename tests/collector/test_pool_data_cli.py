@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 
 from forcepool.collector.pool_data_cli import describe_command, export_command, import_command
 from forcepool.datasets.catalog import load_catalog
-from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
 
 app = typer.Typer()
 pool_app = typer.Typer()

@@ -26,7 +26,8 @@ from forcepool.collector.teleop import (
     parse_command,
 )
 from forcepool.collector.teleop_cli import offer_teleop
-from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import ConfigurationError
 

@@ -12,7 +12,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from forcepool.datasets.pool import FORMAT_VERSION, POOL_TABLE_COLUMNS, Pool, load_pool_table
+from forcepool.datasets.pool import FORMAT_VERSION, Pool
+from forcepool.datasets.pool_table import POOL_TABLE_COLUMNS, load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import PoolError
 

@@ -19,7 +19,8 @@ from forcepool.datasets.descriptions import (
     latest_descriptions,
     read_descriptions_csv,
 )
-from forcepool.datasets.pool import Pool, load_pool_table
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 

@@ -25,7 +25,7 @@ from forcepool.datasets.evaluation import (
     score,
 )
 from forcepool.datasets.export import kfold_splits
-from forcepool.datasets.pool import POOL_TABLE_COLUMNS
+from forcepool.datasets.pool_table import POOL_TABLE_COLUMNS
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 

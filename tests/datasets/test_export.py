@@ -21,7 +21,8 @@ from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.descriptions import describe
 from forcepool.datasets.evaluation import cross_validate
 from forcepool.datasets.export import MANIFEST_NAME, export_pool, kfold_splits
-from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, load_pool_table
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 MEASURED = ("egg", "foam_brick", "mustard", "paper_cup", "tennis_ball")

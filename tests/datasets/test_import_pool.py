@@ -11,7 +11,8 @@ import pytest
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.export import export_pool
 from forcepool.datasets.import_pool import UNKNOWN_CATEGORY, import_expforce_csv, parse_expforce_csv
-from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, load_pool_table
+from forcepool.datasets.pool import IMPORTED_SOURCE, Pool
+from forcepool.datasets.pool_table import load_pool_table
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 HEADER = "Object,Image,Mass,Gripping Force\n"
