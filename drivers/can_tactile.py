@@ -1,11 +1,10 @@
 """Tactile fingers whose six pressure channels arrive as CAN frames (python-can), through the FORTE pipeline.
 
 The same finger pipeline as the serial FORTE driver (:mod:`forcepool.drivers.tactile_pipeline`): baseline, median,
-calibration, slip detector. Only the transport differs: each sample is spread over one frame per channel group,
-``arbitration_ids[i]`` carrying the next ``6 / len(arbitration_ids)`` channels of ``channel_order``, each an
-integer of ``value_bytes`` bytes (``signed``, ``byte_order``), raw value = ``offset + scale * integer``. A sample
-is complete when the frame of the last group arrives (with every group seen at least once). A frame with another
-id is ignored; one of a known id but the wrong length is counted as dropped.
+calibration, slip detector. Only the transport differs: each sample is spread over one frame per channel group, laid
+out as :mod:`forcepool.protocols.can_tactile` describes and decodes (``arbitration_ids``, ``channel_order``,
+``value_bytes``, ``signed``, ``byte_order``, ``scale``, ``offset``). A frame with another id is ignored; one of a
+known id but the wrong length is counted as dropped.
 
 Errors: a bus error (python-can's CanError on receive), a bus-off error frame or a bus in the ERROR state end the
 stream, and the next call raises a DeviceError; other error frames are counted (``bus_errors``). A stream that
@@ -33,7 +32,6 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import can
-import numpy as np
 
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import DeviceInfo
@@ -43,6 +41,7 @@ from forcepool.drivers.tactile_pipeline import (
     StreamSettings,
     calibration_argument,
 )
+from forcepool.protocols.can_tactile import CanFrameLayout, CanTactileDecoder, FrameVerdict
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 
 _log = logging.getLogger(__name__)
@@ -78,33 +77,17 @@ class CanTactileSettings(StreamSettings):
     pipeline: PipelineSettings = field(default_factory=PipelineSettings)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "arbitration_ids", tuple(self.arbitration_ids))
-        object.__setattr__(self, "channel_order", tuple(self.channel_order))
+        try:
+            layout = CanFrameLayout(self.arbitration_ids, self.channel_order, self.value_bytes, self.signed,
+                                    self.byte_order, self.scale, self.offset)
+        except ConfigurationError as error:
+            raise ConfigurationError(f"{WHAT}: {error}") from None
+        object.__setattr__(self, "arbitration_ids", layout.arbitration_ids)
+        object.__setattr__(self, "channel_order", layout.channel_order)
 
         def bad(name: str, why: str) -> ConfigurationError:
             return ConfigurationError(f"{WHAT}: {name} = {getattr(self, name)!r}: {why}")
 
-        ids = self.arbitration_ids
-        if not ids or any(not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < 2**29 for i in ids):
-            raise bad("arbitration_ids", "must be a list of CAN ids (0 .. 2^29 - 1)")
-        if len(set(ids)) != len(ids) or 6 % len(ids):
-            raise bad("arbitration_ids", "must be distinct, 1, 2, 3 or 6 of them (one per group of channels)")
-        if sorted(self.channel_order) != [1, 2, 3, 4, 5, 6]:
-            raise bad("channel_order", "must list channels 1..6 once each, in the order the frames carry them")
-        if self.value_bytes not in (1, 2, 4):
-            raise bad("value_bytes", "must be 1, 2 or 4")
-        if self.frame_bytes > 64:
-            raise bad("value_bytes", f"{self.frame_bytes} bytes per frame do not fit a CAN FD frame")
-        if self.byte_order not in ("little", "big"):
-            raise bad("byte_order", "must be 'little' or 'big'")
-        if not isinstance(self.signed, bool):
-            raise bad("signed", "must be true or false")
-        for name in ("scale", "offset"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)):
-                raise bad(name, "must be a finite number")
-        if self.scale == 0:
-            raise bad("scale", "must not be 0")
         if not isinstance(self.interface, str) or not isinstance(self.channel, (str, int)):
             raise ConfigurationError(f"{WHAT}: interface and channel must be names")
         for name in ("stale_timeout_s", "open_timeout_s"):
@@ -113,37 +96,17 @@ class CanTactileSettings(StreamSettings):
                 raise bad(name, "must be a positive number of seconds")
 
     @property
-    def channels_per_frame(self) -> int:
-        """How many channels each frame carries."""
-        return 6 // len(self.arbitration_ids)
-
-    @property
-    def frame_bytes(self) -> int:
-        """The data length of each frame."""
-        return self.channels_per_frame * self.value_bytes
-
-    @property
-    def dtype(self) -> np.dtype:
-        """The numpy dtype of one value."""
-        return np.dtype(f"{'<' if self.byte_order == 'little' else '>'}{'i' if self.signed else 'u'}{self.value_bytes}")
+    def layout(self) -> CanFrameLayout:
+        """The frame layout these settings describe."""
+        return CanFrameLayout(self.arbitration_ids, self.channel_order, self.value_bytes, self.signed, self.byte_order,
+                              self.scale, self.offset)
 
     def encode(self, channels: Any) -> list[can.Message]:
         """The frames of one sample of six raw channel values (for tests and emulators)."""
-        values = np.asarray(channels, dtype=float)
-        ordered = values[np.array(self.channel_order) - 1]
-        counts = np.round((ordered - self.offset) / self.scale)
-        info = np.iinfo(self.dtype)
-        counts = np.clip(counts, info.min, info.max).astype(self.dtype)
-        per = self.channels_per_frame
-        return [
-            can.Message(
-                arbitration_id=arbitration_id,
-                data=counts[i * per : (i + 1) * per].tobytes(),
-                is_extended_id=arbitration_id > 0x7FF,
-                is_fd=self.frame_bytes > 8,
-            )
-            for i, arbitration_id in enumerate(self.arbitration_ids)
-        ]
+        layout = self.layout
+        return [can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=arbitration_id > 0x7FF,
+                            is_fd=layout.frame_bytes > 8)
+                for arbitration_id, data in layout.encode(channels)]
 
 
 class CanTactile(StreamingTactileSensor):
@@ -161,12 +124,7 @@ class CanTactile(StreamingTactileSensor):
         calibration: FingerCalibration | None = None,
     ) -> None:
         super().__init__(settings, clock=clock, calibration=calibration)
-        self._group = {arbitration_id: i for i, arbitration_id in enumerate(settings.arbitration_ids)}
-        self._last_group = len(settings.arbitration_ids) - 1
-        self._values = np.zeros(6)
-        self._seen = np.zeros(len(settings.arbitration_ids), dtype=bool)
-        # Channel index (0-based) of each value in the frames' order.
-        self._targets = np.array(settings.channel_order) - 1
+        self._decoder = CanTactileDecoder(settings.layout)
         self.bus_errors = 0
         options: dict[str, Any] = {"interface": settings.interface, "channel": settings.channel}
         if settings.bitrate is not None:
@@ -196,22 +154,11 @@ class CanTactile(StreamingTactileSensor):
                 self.bus_errors += 1
                 self._last_error = f"CAN error frame 0x{message.arbitration_id:x}"
             return
-        group = self._group.get(message.arbitration_id)
-        if group is None:
-            return
-        s = self.settings
-        if len(message.data) != s.frame_bytes:
+        verdict = self._decoder.feed(message.arbitration_id, bytes(message.data))
+        if verdict is FrameVerdict.SAMPLE:
+            self._accept([self._decoder.sample], 1, 0)
+        elif verdict is FrameVerdict.DROPPED:
             self._accept([], 0, 1)
-            return
-        per = s.channels_per_frame
-        values = np.frombuffer(bytes(message.data), dtype=s.dtype).astype(float) * s.scale + s.offset
-        self._values[self._targets[group * per : (group + 1) * per]] = values
-        self._seen[group] = True
-        if group == self._last_group:
-            if self._seen.all():
-                self._accept([self._values.copy()], 1, 0)
-            else:
-                self._accept([], 0, 1)
 
     def _close_transport(self) -> None:
         try:
