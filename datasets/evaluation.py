@@ -10,7 +10,7 @@ Two uses:
   --folds K --seed N` writes are the ones `collect evaluate --folds K --seed N` scores.
 
 Metrics (:func:`score`): MAE and RMSE in newtons, and the shares of Appropriate, Overestimate and Insufficient
-predictions. Those three outcomes are the paper's real-world judgement of a commanded force (DESIGN.md), applied
+predictions. Those three outcomes are the Exp-Force paper's real-world judgement of a commanded force, applied
 offline against the measured F* (:func:`judge_force`):
 
 - **Insufficient** when the predicted force is below F* (on the rig the grasp would not hold),

@@ -41,7 +41,8 @@ CHANNELS = 6
 
 @dataclass(frozen=True)
 class PipelineSettings:
-    """Every knob of the pipeline; the slip detector's defaults are FORTE's (HARDWARE.md)."""
+    """Every knob of the pipeline. The slip detector's defaults are those of the FORTE reference code
+    (merge-lab/FORTE, forte/runtime/force_and_slip.py), which was tuned on the real fingers."""
 
     sample_rate_hz: float = 2000.0
     zero_window_s: float = 0.25

@@ -1,6 +1,6 @@
 """The PyBullet world of the simulated rig: a table, a floating compliant gripper on a lift carriage, one object.
 
-The physics follows the recipe in DESIGN.md ("What the simulation can do"):
+How the physics is built, and why:
 
 - each finger pad sits on a prismatic joint along x with its motor disabled (velocity control, force 0); a spring
   ``F = K (q_cmd - q) - c q'`` with ``c = 2 sqrt(K m_pad)`` is applied every step, clamped to ``force_limit_n / 2``

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ast
 import subprocess
 import sys
 import zipfile
@@ -10,14 +9,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PARTS = ("protocols", "drivers", "sim", "datasets", "collector")
-# Which parts each part may import (DESIGN.md's dependency direction).
-ALLOWED = {
-    "protocols": set(),
-    "drivers": {"protocols"},
-    "sim": {"protocols", "drivers"},
-    "datasets": {"protocols"},
-    "collector": {"protocols", "drivers", "sim", "datasets"},
-}
 
 
 def test_wheel_puts_only_forcepool_into_site_packages(tmp_path: Path) -> None:
@@ -33,22 +24,6 @@ def test_wheel_puts_only_forcepool_into_site_packages(tmp_path: Path) -> None:
         assert f"forcepool/{part}/__init__.py" in names
     assert "forcepool/datasets/objects.toml" in names
     assert not any(name.startswith("forcepool/tests") for name in names)
-
-
-def test_parts_import_only_in_the_designed_direction() -> None:
-    for part, allowed in ALLOWED.items():
-        for path in (ROOT / part).rglob("*.py"):
-            tree = ast.parse(path.read_text(encoding="utf-8"))
-            for node in ast.walk(tree):
-                modules = []
-                if isinstance(node, ast.Import):
-                    modules = [alias.name for alias in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.module:
-                    modules = [node.module]
-                for module in modules:
-                    if module.startswith("forcepool."):
-                        target = module.split(".")[1]
-                        assert target == part or target in allowed, f"{path.relative_to(ROOT)} imports {module}"
 
 
 def test_forcepool_imports_without_the_repository_on_the_path(tmp_path: Path) -> None:

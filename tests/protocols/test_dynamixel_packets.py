@@ -1,4 +1,4 @@
-"""Protocol 2.0 packets and the XM430 control table: the HARDWARE.md CRC vectors, stuffing, encoders checked byte
+"""Protocol 2.0 packets and the XM430 control table: ROBOTIS's CRC vectors, stuffing, encoders checked byte
 for byte against the vendor SDK, status decoding, parameter parsing, and the unit helpers."""
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from forcepool.protocols.dynamixel import (
 )
 from forcepool.protocols.errors import ProtocolError
 
-# HARDWARE.md, "Dynamixel Protocol 2.0": the CRC test vectors
+# CRC test vectors of two packets built by ROBOTIS's DynamixelSDK (protocol2_packet_handler.py)
 PING_ID1 = bytes.fromhex("FF FF FD 00 01 03 00 01 19 4E")
 READ_132_4_ID1 = bytes.fromhex("FF FF FD 00 01 07 00 02 84 00 04 00 1D 15")
 _SHORT = bytes.fromhex("FF FF FD 00 01 02 00 01")
