@@ -363,106 +363,121 @@ _COLUMNS = {
 }
 
 
-def read_trial_log(path: Path) -> TrialLog:
-    """Read a trial log written by :class:`TrialLogWriter`. Raises PoolError naming the file if it is not a
-    readable MCAP; a file cut short (writer killed) is read as far as it goes, with ``complete=False``."""
-    path = Path(path)
-    rows: dict[str, list[Any]] = {topic: [] for topic in _COLUMNS}
-    events: list[dict[str, Any]] = []
-    log_lines: list[dict[str, Any]] = []
+@dataclass
+class _RawLog:
+    """What a pass over a trial log's messages gathered, before it becomes tables."""
+
+    rows: dict[str, list[Any]] = field(default_factory=lambda: {topic: [] for topic in _COLUMNS})
+    events: list[dict[str, Any]] = field(default_factory=list)
+    log_lines: list[dict[str, Any]] = field(default_factory=list)
     image: np.ndarray | None = None
     image_t_ns: int | None = None
-    metadata: dict[str, dict[str, Any]] = {}
-    complete = True
-    try:
-        with open(path, "rb") as stream:
-            factories = [JsonDecoderFactory(), ProtobufDecoderFactory()]
-            reader = make_reader(stream, validate_crcs=True, decoder_factories=factories)
-            try:
-                summary = reader.get_summary()
-            except _DAMAGED as exc:
-                logger.warning("trial log %s has no readable summary (%s); reading it linearly", path, exc)
-                summary = None
-            complete = summary is not None
-            if complete:
-                for record in reader.iter_metadata():
-                    metadata[record.name] = dict(record.metadata)
-            else:
-                stream.seek(0)
-                reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=factories)
-            # A cut file is read in file order: sorting would need the whole stream, and it ends in an error.
-            messages = reader.iter_decoded_messages(log_time_order=complete)
-            try:
-                for _schema, channel, message, decoded in messages:
-                    topic = channel.topic
-                    if topic == "/tactile":
-                        left, right = decoded["finger_forces_n"]
-                        rows[topic].append((message.log_time, decoded["t_s"], left, right,
-                                            decoded["grasp_force_n"], decoded["slip"]))
-                    elif topic in _COLUMNS:
-                        rows[topic].append(tuple(decoded[c] for c in _COLUMNS[topic]))
-                    elif topic == "/protocol/events":
-                        events.append(decoded)
-                    elif topic == "/log":
-                        log_lines.append({"t_ns": message.log_time, "level": Log.Level.Name(decoded.level),
-                                          "text": decoded.message})
-                    elif topic == "/camera/pregrasp":
-                        buffer = np.frombuffer(decoded.data, dtype=np.uint8)
-                        bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
-                        if bgr is None:
-                            raise PoolError(f"{path}: the pre-grasp image ({decoded.format}) does not decode")
-                        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-                        image_t_ns = message.log_time
-            except _DAMAGED as exc:
-                if complete:
-                    raise
-                logger.warning("trial log %s ends early: %s: %s", path, type(exc).__name__, exc)
-            if not complete:
-                # Metadata records sit before the first chunk; a linear pass finds them in a cut file.
-                stream.seek(0)
-                try:
-                    for record in NonSeekingReader(stream).iter_metadata():
-                        metadata[record.name] = dict(record.metadata)
-                except _DAMAGED as exc:
-                    logger.warning("trial log %s: metadata read stopped early: %s: %s", path, type(exc).__name__, exc)
-    except OSError as exc:
-        raise PoolError(f"{path}: cannot read trial log: {exc}") from None
-    except _DAMAGED as exc:
-        raise PoolError(f"{path}: not a readable trial log: {type(exc).__name__}: {exc}") from None
+    metadata: dict[str, dict[str, Any]] = field(default_factory=dict)
+    complete: bool = True
 
+    def take(self, path: Path, topic: str, log_time_ns: int, decoded: Any) -> None:
+        """Keep one decoded message of topic."""
+        if topic == "/tactile":
+            left, right = decoded["finger_forces_n"]
+            self.rows[topic].append((log_time_ns, decoded["t_s"], left, right, decoded["grasp_force_n"],
+                                     decoded["slip"]))
+        elif topic in _COLUMNS:
+            self.rows[topic].append(tuple(decoded[c] for c in _COLUMNS[topic]))
+        elif topic == "/protocol/events":
+            self.events.append(decoded)
+        elif topic == "/log":
+            self.log_lines.append({"t_ns": log_time_ns, "level": Log.Level.Name(decoded.level),
+                                   "text": decoded.message})
+        elif topic == "/camera/pregrasp":
+            bgr = cv2.imdecode(np.frombuffer(decoded.data, dtype=np.uint8), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise PoolError(f"{path}: the pre-grasp image ({decoded.format}) does not decode")
+            self.image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            self.image_t_ns = log_time_ns
+
+
+def _read_raw(path: Path) -> _RawLog:
+    """Every message and metadata record of the file; a file cut short is read in file order as far as it goes."""
+    raw = _RawLog()
+    with open(path, "rb") as stream:
+        factories = [JsonDecoderFactory(), ProtobufDecoderFactory()]
+        reader = make_reader(stream, validate_crcs=True, decoder_factories=factories)
+        try:
+            summary = reader.get_summary()
+        except _DAMAGED as exc:
+            logger.warning("trial log %s has no readable summary (%s); reading it linearly", path, exc)
+            summary = None
+        raw.complete = summary is not None
+        if raw.complete:
+            raw.metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
+        else:
+            stream.seek(0)
+            reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=factories)
+        # A cut file is read in file order: sorting would need the whole stream, and it ends in an error.
+        try:
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=raw.complete):
+                raw.take(path, channel.topic, message.log_time, decoded)
+        except _DAMAGED as exc:
+            if raw.complete:
+                raise
+            logger.warning("trial log %s ends early: %s: %s", path, type(exc).__name__, exc)
+        if not raw.complete:
+            # Metadata records sit before the first chunk; a linear pass finds them in a cut file.
+            stream.seek(0)
+            try:
+                for record in NonSeekingReader(stream).iter_metadata():
+                    raw.metadata[record.name] = dict(record.metadata)
+            except _DAMAGED as exc:
+                logger.warning("trial log %s: metadata read stopped early: %s: %s", path, type(exc).__name__, exc)
+    return raw
+
+
+def _decode_metadata(path: Path, metadata: dict[str, dict[str, Any]]) -> tuple[int, dict[str, dict[str, Any]]]:
+    """The log's epoch (ns) and its metadata records with their JSON values decoded."""
     own = metadata.pop(_OWN_METADATA, {})
     try:
         epoch_ns = int(own.get("epoch_ns", 0))
         json_keys: dict[str, list[str]] | None = json.loads(own["json_keys"]) if "json_keys" in own else None
     except ValueError as exc:
         raise PoolError(f"{path}: bad {_OWN_METADATA} metadata record: {exc}") from None
-    decoded_metadata: dict[str, dict[str, Any]] = {}
+    decoded: dict[str, dict[str, Any]] = {}
     for name, values in metadata.items():
         if json_keys is None:  # not written by forcepool: decode whatever reads as JSON
-            decoded_metadata[name] = {k: _decode_metadata_value(v) for k, v in values.items()}
+            decoded[name] = {k: _decode_metadata_value(v) for k, v in values.items()}
             continue
         keys = set(json_keys.get(name, ()))
         try:
-            decoded_metadata[name] = {k: json.loads(v) if k in keys else v for k, v in values.items()}
+            decoded[name] = {k: json.loads(v) if k in keys else v for k, v in values.items()}
         except ValueError as exc:
             raise PoolError(f"{path}: metadata record {name!r} holds a value that is not JSON: {exc}") from None
+    return epoch_ns, decoded
 
-    def seconds(ns: int) -> float:
-        return (ns - epoch_ns) / 1e9
 
+def read_trial_log(path: Path) -> TrialLog:
+    """Read a trial log written by :class:`TrialLogWriter`. Raises PoolError naming the file if it is not a
+    readable MCAP; a file cut short (writer killed) is read as far as it goes, with ``complete=False``."""
     import pandas as pd
 
+    path = Path(path)
+    try:
+        raw = _read_raw(path)
+    except OSError as exc:
+        raise PoolError(f"{path}: cannot read trial log: {exc}") from None
+    except _DAMAGED as exc:
+        raise PoolError(f"{path}: not a readable trial log: {type(exc).__name__}: {exc}") from None
+    epoch_ns, metadata = _decode_metadata(path, raw.metadata)
     frames: dict[str, pd.DataFrame] = {}
     for topic, columns in _COLUMNS.items():
-        frame = pd.DataFrame(rows[topic], columns=columns)
+        frame = pd.DataFrame(raw.rows[topic], columns=columns)
         if topic == "/tactile":
             frame["log_t_s"] = (frame["log_t_s"].astype("int64") - epoch_ns) / 1e9
             frame["slip"] = frame["slip"].astype(bool)
         frames[topic] = frame
-    for line in log_lines:
-        line["t_s"] = seconds(line.pop("t_ns"))
-    return TrialLog(path=path, epoch_ns=epoch_ns, metadata=decoded_metadata, tactile=frames["/tactile"],
+    log_lines = [{"t_s": (line["t_ns"] - epoch_ns) / 1e9, "level": line["level"], "text": line["text"]}
+                 for line in raw.log_lines]
+    return TrialLog(path=path, epoch_ns=epoch_ns, metadata=metadata, tactile=frames["/tactile"],
                     gripper_state=frames["/gripper/state"], gripper_commands=frames["/gripper/command"],
-                    arm_state=frames["/arm/state"], arm_commands=frames["/arm/command"], events=events,
-                    log_lines=log_lines, pregrasp_image=image,
-                    pregrasp_t_s=None if image_t_ns is None else seconds(image_t_ns), complete=complete)
+                    arm_state=frames["/arm/state"], arm_commands=frames["/arm/command"], events=raw.events,
+                    log_lines=log_lines, pregrasp_image=raw.image,
+                    pregrasp_t_s=None if raw.image_t_ns is None else (raw.image_t_ns - epoch_ns) / 1e9,
+                    complete=raw.complete)
