@@ -104,92 +104,28 @@ def plot_trial_log(log_path: Path, out_path: Path | None = None) -> Path:
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
 
     log = read_trial_log(check_mcap_file(Path(log_path)))
-    tactile = log.tactile
-    if tactile.empty:
+    if log.tactile.empty:
         raise PoolError(f"{log.path}: the trial log holds no tactile readings; nothing to plot")
     out = Path(out_path) if out_path is not None else default_plot_path(log)
     if out.suffix.lower() != ".png":
         raise ConfigurationError(f"{out}: the plot is a PNG; give a file name ending in .png")
 
-    times = [tactile["t_s"]]
-    for frame in (log.gripper_state, log.arm_state):
-        if not frame.empty:
-            times.append(frame["t_s"])
+    times = [frame["t_s"] for frame in (log.tactile, log.gripper_state, log.arm_state) if not frame.empty]
     start_s = min(float(t.min()) for t in times)
     end_s = max(float(t.max()) for t in times)
     spans = _state_spans(log, end_s)
-    slips = [e for e in log.events if e.get("kind") == "slip"]
-    tightenings = [e for e in log.events if e.get("kind") == "tighten"]
-    outcome_forces = [(float(e["t_s"]), e.get("fields", {}).get("force_n")) for e in log.events
-                      if e.get("kind") == "outcome"]
-
     figure = Figure(figsize=(9.0, 7.0), dpi=_DPI, layout="constrained")
     FigureCanvasAgg(figure)
     force_axes, gap_axes, height_axes = figure.subplots(3, 1, sharex=True, height_ratios=[2.2, 1.2, 1.0])
     for axes in (force_axes, gap_axes, height_axes):
         _shade(axes, spans)
         axes.grid(True, alpha=0.25)
-
-    force_axes.plot(tactile["t_s"], tactile["grasp_force_n"], color="black", linewidth=1.1, label="grasp force")
-    force_axes.plot(tactile["t_s"], tactile["left_force_n"], color="tab:blue", linewidth=0.7, alpha=0.8,
-                    label="left finger")
-    force_axes.plot(tactile["t_s"], tactile["right_force_n"], color="tab:orange", linewidth=0.7, alpha=0.8,
-                    label="right finger")
-    for event in slips:
-        force_axes.axvline(float(event["t_s"]), color="tab:red", linewidth=0.8, alpha=0.7)
-    if tightenings:
-        t_s = [float(e["t_s"]) for e in tightenings]
-        forces = [float(tactile["grasp_force_n"].iloc[min(int(tactile["t_s"].searchsorted(t)), len(tactile) - 1)])
-                  for t in t_s]
-        force_axes.scatter(t_s, forces, marker="v", color="tab:green", s=30, zorder=4)
-    for t_s, force_n in outcome_forces:
-        if isinstance(force_n, (int, float)):
-            force_axes.scatter([t_s], [force_n], marker="*", color="gold", edgecolor="black", s=120, zorder=5)
-    handles: list[Any] = force_axes.get_legend_handles_labels()[0]
-    labels: list[str] = force_axes.get_legend_handles_labels()[1]
-    handles += [Line2D([], [], color="tab:red", linewidth=0.8), Line2D([], [], marker="v", linestyle="",
-                                                                     color="tab:green")]
-    labels += [f"slip ({len(slips)})", f"tightening ({len(tightenings)})"]
-    if any(isinstance(f, (int, float)) for _t, f in outcome_forces):
-        handles.append(Line2D([], [], marker="*", linestyle="", color="gold", markeredgecolor="black",
-                              markersize=10))
-        labels.append("trial force")
-    force_axes.legend(handles, labels, fontsize=7, loc="upper left", ncols=2)
-    force_axes.set_ylabel("force (N)")
-    force_axes.set_title(_title(log), fontsize=10)
-
-    if log.gripper_state.empty:
-        gap_axes.text(0.5, 0.5, "no gripper state in the log", ha="center", va="center",
-                      transform=gap_axes.transAxes, color="0.4")
-    else:
-        state = log.gripper_state
-        gap_axes.plot(state["t_s"], state["gap_mm"], color="tab:purple", linewidth=1.0, label="gap")
-        gap_axes.plot(state["t_s"], state["commanded_gap_mm"].astype(float), color="tab:purple", linewidth=0.8,
-                      linestyle="--", alpha=0.7, label="commanded gap")
-        for event in tightenings:
-            gap_mm = event.get("fields", {}).get("gap_mm")
-            if isinstance(gap_mm, (int, float)):
-                gap_axes.scatter([float(event["t_s"])], [gap_mm], marker="v", color="tab:green", s=30, zorder=4)
-        gap_axes.legend(fontsize=7, loc="upper right")
-    gap_axes.set_ylabel("gap (mm)")
-
-    if log.arm_state.empty:
-        height_axes.text(0.5, 0.5, "no arm state in the log", ha="center", va="center",
-                         transform=height_axes.transAxes, color="0.4")
-    else:
-        height_axes.plot(log.arm_state["t_s"], log.arm_state["height_mm"], color="tab:brown", linewidth=1.0)
-    height_axes.set_ylabel("lift height (mm)")
-    height_axes.set_xlabel("time (s)")
+    _draw_forces(force_axes, log)
+    _draw_gap(gap_axes, log)
+    _draw_height(height_axes, log, spans)
     height_axes.set_xlim(start_s, end_s)
-    shaded = [s for s in _STATE_COLOURS if any(state == s for state, _a, _b in spans)]
-    if shaded:
-        from matplotlib.patches import Patch
-
-        height_axes.legend([Patch(color=_STATE_COLOURS[s]) for s in shaded], shaded, fontsize=7, loc="upper left",
-                           ncols=len(shaded))
     try:
         if out.parent != Path(""):
             out.parent.mkdir(parents=True, exist_ok=True)
@@ -197,3 +133,78 @@ def plot_trial_log(log_path: Path, out_path: Path | None = None) -> Path:
     except OSError as exc:
         raise ConfigurationError(f"{out}: cannot write the plot: {exc}") from None
     return out
+
+
+def _events(log: TrialLog, kind: str) -> list[dict[str, Any]]:
+    return [e for e in log.events if e.get("kind") == kind]
+
+
+def _draw_forces(axes: Any, log: TrialLog) -> None:
+    """The grasp and finger forces, with slips, tightenings and the trial's force marked."""
+    from matplotlib.lines import Line2D
+
+    tactile = log.tactile
+    slips, tightenings = _events(log, "slip"), _events(log, "tighten")
+    outcome_forces = [(float(e["t_s"]), e.get("fields", {}).get("force_n")) for e in _events(log, "outcome")]
+    axes.plot(tactile["t_s"], tactile["grasp_force_n"], color="black", linewidth=1.1, label="grasp force")
+    axes.plot(tactile["t_s"], tactile["left_force_n"], color="tab:blue", linewidth=0.7, alpha=0.8,
+              label="left finger")
+    axes.plot(tactile["t_s"], tactile["right_force_n"], color="tab:orange", linewidth=0.7, alpha=0.8,
+              label="right finger")
+    for event in slips:
+        axes.axvline(float(event["t_s"]), color="tab:red", linewidth=0.8, alpha=0.7)
+    if tightenings:
+        t_s = [float(e["t_s"]) for e in tightenings]
+        forces = [float(tactile["grasp_force_n"].iloc[min(int(tactile["t_s"].searchsorted(t)), len(tactile) - 1)])
+                  for t in t_s]
+        axes.scatter(t_s, forces, marker="v", color="tab:green", s=30, zorder=4)
+    for t_s, force_n in outcome_forces:
+        if isinstance(force_n, (int, float)):
+            axes.scatter([t_s], [force_n], marker="*", color="gold", edgecolor="black", s=120, zorder=5)
+    handles: list[Any] = axes.get_legend_handles_labels()[0]
+    labels: list[str] = axes.get_legend_handles_labels()[1]
+    handles += [Line2D([], [], color="tab:red", linewidth=0.8), Line2D([], [], marker="v", linestyle="",
+                                                                     color="tab:green")]
+    labels += [f"slip ({len(slips)})", f"tightening ({len(tightenings)})"]
+    if any(isinstance(f, (int, float)) for _t, f in outcome_forces):
+        handles.append(Line2D([], [], marker="*", linestyle="", color="gold", markeredgecolor="black",
+                              markersize=10))
+        labels.append("trial force")
+    axes.legend(handles, labels, fontsize=7, loc="upper left", ncols=2)
+    axes.set_ylabel("force (N)")
+    axes.set_title(_title(log), fontsize=10)
+
+
+def _draw_gap(axes: Any, log: TrialLog) -> None:
+    """The measured and commanded gripper gap, with the tightenings marked."""
+    if log.gripper_state.empty:
+        axes.text(0.5, 0.5, "no gripper state in the log", ha="center", va="center", transform=axes.transAxes,
+                  color="0.4")
+    else:
+        state = log.gripper_state
+        axes.plot(state["t_s"], state["gap_mm"], color="tab:purple", linewidth=1.0, label="gap")
+        axes.plot(state["t_s"], state["commanded_gap_mm"].astype(float), color="tab:purple", linewidth=0.8,
+                  linestyle="--", alpha=0.7, label="commanded gap")
+        for event in _events(log, "tighten"):
+            gap_mm = event.get("fields", {}).get("gap_mm")
+            if isinstance(gap_mm, (int, float)):
+                axes.scatter([float(event["t_s"])], [gap_mm], marker="v", color="tab:green", s=30, zorder=4)
+        axes.legend(fontsize=7, loc="upper right")
+    axes.set_ylabel("gap (mm)")
+
+
+def _draw_height(axes: Any, log: TrialLog, spans: list[tuple[str, float, float]]) -> None:
+    """The lift height, with the legend of the shaded states."""
+    if log.arm_state.empty:
+        axes.text(0.5, 0.5, "no arm state in the log", ha="center", va="center", transform=axes.transAxes,
+                  color="0.4")
+    else:
+        axes.plot(log.arm_state["t_s"], log.arm_state["height_mm"], color="tab:brown", linewidth=1.0)
+    axes.set_ylabel("lift height (mm)")
+    axes.set_xlabel("time (s)")
+    shaded = [s for s in _STATE_COLOURS if any(state == s for state, _a, _b in spans)]
+    if shaded:
+        from matplotlib.patches import Patch
+
+        axes.legend([Patch(color=_STATE_COLOURS[s]) for s in shaded], shaded, fontsize=7, loc="upper left",
+                    ncols=len(shaded))
