@@ -317,17 +317,7 @@ def export_pool(
     pool = Pool(Path(pool_root))
     summary = ExportSummary(format=fmt, out=out)
 
-    by_object: dict[str, list[SessionRecord]] = {}
-    for session in pool.sessions():
-        by_object.setdefault(session.object_id, []).append(session)
-    exported_sessions: dict[str, SessionRecord] = {}
-    for row in table.itertuples(index=False):
-        exported_sessions[row.id] = next(s for s in by_object[row.id] if s.session_id == row.session_id)
-    for object_id, sessions in sorted(by_object.items()):
-        if object_id in exported_sessions:
-            continue
-        statuses = {s.status for s in sessions}
-        (summary.needs_teleop if SessionStatus.NEEDS_TELEOP in statuses else summary.aborted).append(object_id)
+    exported_sessions = _exported_sessions(pool, table, summary)
     if not exported_sessions:
         raise ConfigurationError(f"{pool.root}: no object with an F* to export"
                                  + (f" ({len(summary.needs_teleop)} need teleoperation)" if summary.needs_teleop
@@ -335,18 +325,7 @@ def export_pool(
     summary.mixed_protocols, protocols = _check_protocols(exported_sessions, allow_mixed_protocols)
     replacing = _check_out(out)
 
-    rows: list[dict[str, Any]] = []
-    for row in table.itertuples(index=False):
-        rows.append({
-            "id": row.id, "name": row.name if isinstance(row.name, str) else row.id,
-            "category": row.category if isinstance(row.category, str) else "unknown",
-            "mass_g": _mass_or_none(row.mass_g),
-            "description": row.description if isinstance(row.description, str) else "",
-            "image_source": Path(row.image_path) if isinstance(row.image_path, str) else None,
-            "f_star_n": float(row.f_star_n), "f_star_verified": bool(row.f_star_verified),
-            "trial_forces_n": [float(f) for f in row.trial_forces_n],
-            "source": row.source, "session_id": row.session_id,
-        })
+    rows = _rows(table)
 
     # The folds split every object with an F*, whatever the format and whether the format could write it: the id
     # universe of `collect evaluate --folds K --seed N` (load_pool_table's rows), so both give the same folds.
@@ -358,23 +337,7 @@ def export_pool(
         keys = _write_format(tmp, fmt, rows, summary)
         if splits is not None:
             _write_folds(tmp, splits, keys, fmt, folds, seed, summary)
-        manifest = {
-            "generator": GENERATOR, "format": fmt, "forcepool_version": _version(),
-            "created_at": datetime.now(timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z"),
-            "pool": str(pool.root), "units": UNITS,
-            "protocol": protocols[0]["parameters"] if len(protocols) == 1 else None,
-            "protocols": protocols, "mixed_protocols": summary.mixed_protocols,
-            "trial_bound_parameters": list(TRIAL_BOUND_PARAMETERS),
-            "count": len(summary.exported), "objects": summary.exported,
-            "left_out": {"needs_teleop": summary.needs_teleop, "aborted": summary.aborted,
-                         "no_image": summary.left_out_no_image},
-            "without_image": summary.without_image,
-            "folds": {"k": folds, "seed": seed, "files": summary.folds,
-                      "not_exported": summary.left_out_no_image} if folds is not None else None,
-            "sessions": {r["id"]: r["session_id"] for r in rows if r["id"] in summary.exported},
-            # Every file of the export: a later export into the same folder replaces these and nothing else.
-            "files": sorted([entry for entry in _tree(tmp) if not entry.endswith("/")] + [MANIFEST_NAME]),
-        }
+        manifest = _manifest(tmp, fmt, pool, protocols, rows, folds, seed, summary)
         (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
         fsync_tree(tmp)
         _move_into_place(tmp, out, replacing)
@@ -386,6 +349,57 @@ def export_pool(
         raise
     summary.replaced_previous = replacing
     return summary
+
+
+def _exported_sessions(pool: Pool, table: Any, summary: ExportSummary) -> dict[str, SessionRecord]:
+    """The session each row of the pool table exports, by object id; objects without one are counted in summary."""
+    by_object: dict[str, list[SessionRecord]] = {}
+    for session in pool.sessions():
+        by_object.setdefault(session.object_id, []).append(session)
+    exported: dict[str, SessionRecord] = {}
+    for row in table.itertuples(index=False):
+        exported[row.id] = next(s for s in by_object[row.id] if s.session_id == row.session_id)
+    for object_id, sessions in sorted(by_object.items()):
+        if object_id not in exported:
+            statuses = {s.status for s in sessions}
+            (summary.needs_teleop if SessionStatus.NEEDS_TELEOP in statuses else summary.aborted).append(object_id)
+    return exported
+
+
+def _rows(table: Any) -> list[dict[str, Any]]:
+    """The pool table's rows as the writers take them (names, categories and descriptions never missing)."""
+    return [{
+        "id": row.id, "name": row.name if isinstance(row.name, str) else row.id,
+        "category": row.category if isinstance(row.category, str) else "unknown",
+        "mass_g": _mass_or_none(row.mass_g),
+        "description": row.description if isinstance(row.description, str) else "",
+        "image_source": Path(row.image_path) if isinstance(row.image_path, str) else None,
+        "f_star_n": float(row.f_star_n), "f_star_verified": bool(row.f_star_verified),
+        "trial_forces_n": [float(f) for f in row.trial_forces_n],
+        "source": row.source, "session_id": row.session_id,
+    } for row in table.itertuples(index=False)]
+
+
+def _manifest(tmp: Path, fmt: str, pool: Pool, protocols: list[dict[str, Any]], rows: list[dict[str, Any]],
+              folds: int | None, seed: int, summary: ExportSummary) -> dict[str, Any]:
+    """The export's manifest, listing every file written into tmp so far and itself."""
+    return {
+        "generator": GENERATOR, "format": fmt, "forcepool_version": _version(),
+        "created_at": datetime.now(timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z"),
+        "pool": str(pool.root), "units": UNITS,
+        "protocol": protocols[0]["parameters"] if len(protocols) == 1 else None,
+        "protocols": protocols, "mixed_protocols": summary.mixed_protocols,
+        "trial_bound_parameters": list(TRIAL_BOUND_PARAMETERS),
+        "count": len(summary.exported), "objects": summary.exported,
+        "left_out": {"needs_teleop": summary.needs_teleop, "aborted": summary.aborted,
+                     "no_image": summary.left_out_no_image},
+        "without_image": summary.without_image,
+        "folds": {"k": folds, "seed": seed, "files": summary.folds,
+                  "not_exported": summary.left_out_no_image} if folds is not None else None,
+        "sessions": {r["id"]: r["session_id"] for r in rows if r["id"] in summary.exported},
+        # Every file of the export: a later export into the same folder replaces these and nothing else.
+        "files": sorted([entry for entry in _tree(tmp) if not entry.endswith("/")] + [MANIFEST_NAME]),
+    }
 
 
 def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: ExportSummary) -> dict[str, str]:
