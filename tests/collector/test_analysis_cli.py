@@ -12,7 +12,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from forcepool.collector.analysis_cli import evaluate_command, log_app, report_command
+from forcepool.collector.cli.analysis import evaluate_command, log_app, report_command
 from forcepool.datasets.evaluation import SCORE_COLUMNS
 from forcepool.datasets.import_pool import import_expforce_csv
 from forcepool.datasets.pool import Pool

@@ -7,8 +7,8 @@ import re
 import pytest
 from typer.testing import CliRunner
 
-from forcepool.collector import calibrate_cli
-from forcepool.collector.calibrate_cli import calibrate_app
+from forcepool.collector.cli import calibrate as calibrate_cli
+from forcepool.collector.cli.calibrate import calibrate_app
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.sim.forte_emulator import ForteBoardEmulator
 

@@ -16,7 +16,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from forcepool.collector.pool_data_cli import describe_command, export_command, import_command
+from forcepool.collector.cli.pool_data import describe_command, export_command, import_command
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import load_pool_table

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
+from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.params import ProtocolParams
 from forcepool.collector.teleop import (
     LiftResult,
@@ -25,7 +26,6 @@ from forcepool.collector.teleop import (
     check_evidence,
     parse_command,
 )
-from forcepool.collector.teleop_cli import offer_teleop
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.trial_log import read_trial_log

@@ -30,3 +30,16 @@ def test_forcepool_imports_without_the_repository_on_the_path(tmp_path: Path) ->
     code = "import forcepool.collector.cli, forcepool.datasets.pool, sys; print(forcepool.datasets.pool.__file__)"
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
     assert proc.stdout.strip().endswith("pool.py")
+
+
+def test_collect_help_imports_no_command_and_no_heavy_library() -> None:
+    """`collect --help` lists the commands from their names and help alone (see forcepool.collector.cli), so it
+    loads neither a command's module nor numpy, pandas, PyBullet, OpenCV, MCAP or matplotlib."""
+    code = ("import sys\nfrom forcepool.collector.cli import app\n"
+            "try:\n    app(['--help'])\nexcept SystemExit:\n    pass\n"
+            "heavy = {'numpy', 'pandas', 'pybullet', 'cv2', 'mcap', 'matplotlib', 'forcepool.collector.campaign',\n"
+            "         'forcepool.collector.cli.run', 'forcepool.collector.cli.pool'}\n"
+            "print('loaded:', ','.join(sorted(heavy & set(sys.modules))))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert "run " in proc.stdout and "calibrate" in proc.stdout
+    assert proc.stdout.strip().splitlines()[-1] == "loaded:"

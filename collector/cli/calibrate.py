@@ -21,7 +21,7 @@ from typing import Optional
 
 import typer
 
-from forcepool.collector.cli_support import err_console, exits_cleanly, out_console
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.drivers.finger_calibration import (
     FINGERS,

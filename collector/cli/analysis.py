@@ -1,11 +1,8 @@
 """`collect report`, `collect log plot` and `collect evaluate`: what a pool and its logs show, and how well a force
 predictor (or a baseline) does against the pool's F*.
 
-The commands are plain functions; the `collect` app registers them (see forcepool.collector.cli):
-
-    app.command("report")(report_command)
-    app.add_typer(log_app, name="log")
-    app.command("evaluate")(evaluate_command)
+report_command and evaluate_command are plain functions and log_app a group, named in forcepool.collector.cli's
+COMMANDS.
 
 The work is done in forcepool.datasets.report, .log_plot and .evaluation, which import matplotlib and pandas only
 when a command runs, so that `collect` starts fast.
@@ -22,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Optional
 import typer
 from rich.table import Table
 
-from forcepool.collector.cli_support import EXIT_OK, exits_cleanly, out_console
+from forcepool.collector.cli.support import EXIT_OK, exits_cleanly, out_console
 from forcepool.protocols.errors import ConfigurationError
 
 if TYPE_CHECKING:

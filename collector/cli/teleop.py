@@ -1,6 +1,7 @@
 """`collect teleop`, `collect pool pending`, and the offer of teleoperation at the end of `collect run`.
 
-The commands are plain functions, registered by forcepool.collector.cli.
+The commands are plain functions: the `collect` group (forcepool.collector.cli) names teleop_command, the pool
+group pending_command, and `collect run` calls offer_teleop.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from rich.console import Console
 from rich.prompt import Confirm
 from rich.table import Table
 
-from forcepool.collector.cli_options import (
+from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
     JsonOption,
@@ -27,7 +28,7 @@ from forcepool.collector.cli_options import (
     protocol_params,
     reflow,
 )
-from forcepool.collector.cli_support import (
+from forcepool.collector.cli.support import (
     EXIT_DEVICE_FAULT,
     EXIT_NEEDS_TELEOP,
     EXIT_OK,

@@ -14,20 +14,17 @@ from typing import Any, Callable, Optional, TypeVar
 import typer
 from rich.console import Console
 
-from forcepool.protocols.errors import ConfigurationError, DeviceError, ForcepoolError, PoolError
-
-EXIT_OK = 0
-EXIT_INTERNAL = ForcepoolError.exit_code  # an uncaught exception: Python's own exit code 1, with its traceback
-EXIT_BAD_INPUT = ConfigurationError.exit_code  # also typer's code for a usage error
-EXIT_NEEDS_TELEOP = 3
-EXIT_DEVICE_FAULT = DeviceError.exit_code
-EXIT_POOL_ERROR = PoolError.exit_code
-EXIT_INTERRUPTED = 130
-
-EXIT_CODES_HELP = (
-    "Exit codes: 0 measured, 1 internal error, 2 bad input, 3 needs teleoperation, 4 device fault, 5 pool error, "
-    "130 interrupted."
+from forcepool.collector.cli.exit_codes import (  # noqa: F401 - re-exported for the commands
+    EXIT_BAD_INPUT,
+    EXIT_CODES_HELP,
+    EXIT_DEVICE_FAULT,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_NEEDS_TELEOP,
+    EXIT_OK,
+    EXIT_POOL_ERROR,
 )
+from forcepool.protocols.errors import ForcepoolError
 
 err_console = Console(stderr=True, soft_wrap=True)
 out_console = Console(soft_wrap=True)

@@ -1,6 +1,6 @@
 """`collect grasp`: the real-world check of a commanded force against the pool's F* (see grasp_check).
 
-A plain function, registered by forcepool.collector.cli.
+A plain function, named in forcepool.collector.cli's COMMANDS.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any, Optional
 
 import typer
 
-from forcepool.collector.cli_options import (
+from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
     JsonOption,
@@ -24,7 +24,7 @@ from forcepool.collector.cli_options import (
     protocol_params,
     reflow,
 )
-from forcepool.collector.cli_support import EXIT_DEVICE_FAULT, err_console, exits_cleanly, out_console
+from forcepool.collector.cli.support import EXIT_DEVICE_FAULT, err_console, exits_cleanly, out_console
 from forcepool.collector.display import CampaignDisplay
 from forcepool.collector.fixed_force_lift import LiftOutcome
 from forcepool.collector.grasp_check import GraspCheck, Judgement, reference_f_star, run_grasp_check

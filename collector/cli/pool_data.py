@@ -1,12 +1,5 @@
-"""The `collect` commands that work on the pool's data: describe objects, export the pool, import a published one.
-
-Registered in forcepool.collector.cli as::
-
-    app.command("export")(export_command)
-    pool_app.command("describe")(describe_command)
-    pool_app.command("import")(import_command)
-    pool_app.command("check")(check_command)
-"""
+"""The `collect` commands that work on the pool's data: `export`, and `pool describe`, `pool import` and
+`pool check` (the pool group, forcepool.collector.cli.pool, registers these three)."""
 
 from __future__ import annotations
 
@@ -18,7 +11,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from forcepool.collector.cli_support import EXIT_OK, EXIT_POOL_ERROR, err_console, exits_cleanly, out_console
+from forcepool.collector.cli.support import EXIT_OK, EXIT_POOL_ERROR, err_console, exits_cleanly, out_console
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.descriptions import describe, describe_from_csv, description_history
 from forcepool.datasets.export import FORMATS, export_pool

@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 import typer
 
-from forcepool.collector.cli_support import err_console, exits_cleanly
+from forcepool.collector.cli.support import err_console, exits_cleanly
 from forcepool.protocols.errors import ConfigurationError
 
 emulate_app = typer.Typer(

@@ -1,0 +1,112 @@
+"""The `collect` command line: one module per command group, each imported only when its command runs.
+
+``collect --help`` lists the commands from :data:`COMMANDS` alone, so it starts without importing the rig, the
+simulation, numpy or pandas; ``collect run`` imports ``forcepool.collector.cli.run`` and what it needs, and nothing of
+the other commands. The exit codes are in :mod:`forcepool.collector.cli.support`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import typer
+from typer.core import TyperCommand, TyperGroup
+
+from forcepool.collector.cli.exit_codes import EXIT_CODES_HELP, EXIT_INTERRUPTED
+
+__all__ = ["COMMANDS", "app", "main"]
+
+@dataclass(frozen=True)
+class LazyCommand:
+    """A command by where it lives (``module:attribute``, a function or a typer app) and its one-line help."""
+
+    target: str
+    help: str
+
+
+#: Every command, in the order `collect --help` lists them.
+COMMANDS: dict[str, LazyCommand] = {
+    "run": LazyCommand("forcepool.collector.cli.run:run", "Measure one object's minimum grasp force F* and add the "
+                       "session to the pool."),
+    "doctor": LazyCommand("forcepool.collector.cli.doctor:doctor", "Check each device of a rig: found or not, model "
+                          "and firmware, stream rate, last error, and what to try."),
+    "teleop": LazyCommand("forcepool.collector.cli.teleop:teleop_command", "Find an object's F* by hand: an "
+                          "interactive session with a live display on the rig."),
+    "grasp": LazyCommand("forcepool.collector.cli.grasp:grasp_command", "Check a commanded grasp force on the rig, "
+                         "judged against the pool's F* for the object (the paper's test)."),
+    "export": LazyCommand("forcepool.collector.cli.pool_data:export_command", "Export the pool for the predictor: "
+                          "jsonl, a Hugging Face imagefolder, or the Exp-Force CSV layout."),
+    "report": LazyCommand("forcepool.collector.cli.analysis:report_command", "Write the pool's report: PNG figures "
+                          "and the table per category as CSV and markdown."),
+    "evaluate": LazyCommand("forcepool.collector.cli.analysis:evaluate_command", "Score grasp-force predictions "
+                            "against the pool's F*: MAE, RMSE and the paper's Appropriate, Overestimate and "
+                            "Insufficient shares."),
+    "objects": LazyCommand("forcepool.collector.cli.objects:objects_app", "The object catalog."),
+    "pool": LazyCommand("forcepool.collector.cli.pool:pool_app", "The experience pool."),
+    "log": LazyCommand("forcepool.collector.cli.analysis:log_app", "The trial logs (MCAP, one per trial)."),
+    "emulate": LazyCommand("forcepool.collector.cli.emulate:emulate_app", "Run a device emulator on a "
+                           "pseudo-terminal (linked at --link) until Ctrl-C."),
+    "calibrate": LazyCommand("forcepool.collector.cli.calibrate:calibrate_app", "Calibrate devices: fit the finger "
+                             "force calibration against known loads."),
+}
+
+
+class LazyGroup(TyperGroup):
+    """The top-level group: lists :data:`COMMANDS` without importing them, imports one when it is run."""
+
+    _listing_only = False
+
+    def list_commands(self, ctx: Any) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        entry = COMMANDS.get(cmd_name)
+        if entry is None:
+            return None
+        if self._listing_only:  # the help's command list needs the name and the help, not the command
+            return TyperCommand(name=cmd_name, help=entry.help, short_help=entry.help)
+        module_name, _, attribute = entry.target.partition(":")
+        target = getattr(importlib.import_module(module_name), attribute)
+        if isinstance(target, typer.Typer):  # a command group, even with a single subcommand
+            command = typer.main.get_group(target)
+        else:
+            single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+            single.command(cmd_name)(target)
+            command = typer.main.get_command(single)
+        command.name = cmd_name
+        return command
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        self._listing_only = True
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self._listing_only = False
+
+
+app = typer.Typer(
+    cls=LazyGroup,
+    help="Measure minimum grasp forces (F*) and collect them into an experience pool. " + EXIT_CODES_HELP,
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _collect() -> None:
+    """Measure minimum grasp forces (F*) and collect them into an experience pool."""
+    # A callback keeps `collect` a group although no command is registered on the app itself (LazyGroup adds them).
+
+
+def main() -> None:
+    """Entry point of the `collect` console script."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        app()
+    except KeyboardInterrupt:  # before a command's own handling is in place (start-up, imports)
+        typer.echo("interrupted", err=True)
+        raise SystemExit(EXIT_INTERRUPTED) from None

@@ -1,0 +1,102 @@
+"""``collect pool``: the experience pool: list, show, describe, import, pending, check."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.table import Table
+
+from forcepool.collector.cli.options import JsonOption, PoolOption, print_json
+from forcepool.collector.cli.pool_data import check_command, describe_command, import_command
+from forcepool.collector.cli.support import EXIT_OK, err_console, exits_cleanly, out_console
+from forcepool.collector.cli.teleop import pending_command
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_table import load_pool_table
+from forcepool.protocols.errors import ConfigurationError
+
+pool_app = typer.Typer(help="The experience pool.", no_args_is_help=True)
+_err = err_console
+_out = out_console
+
+
+def _plain(value: Any) -> Any:
+    """A pandas cell as plain JSON data: arrays become lists, missing values null."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    return value
+
+
+@pool_app.command("list")
+@exits_cleanly
+def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
+    """List the pool: one row per object's latest successful measurement."""
+    table_df = load_pool_table(pool)
+    unfinished = Pool(pool).incomplete_sessions()
+    if unfinished:
+        _err.print(
+            f"note: {len(unfinished)} unfinished session(s) in {pool / '.staging'}, left by campaigns that did not end "
+            "(their files are kept there, never listed)",
+            markup=False,
+        )
+    if json_output:
+        print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
+        return EXIT_OK
+    count = len(table_df)
+    table = Table(title=f"{count} object{'' if count == 1 else 's'} measured in {pool}/")
+    for column in ("id", "category", "mass (g)", "F* (N)", "verified", "trial forces (N)", "source", "sessions"):
+        table.add_column(column)
+    for row in table_df.itertuples(index=False):
+        forces = ", ".join(f"{f:.2f}" for f in row.trial_forces_n)
+        table.add_row(
+            row.id, row.category, f"{row.mass_g:g}", f"{row.f_star_n:.2f}", "yes" if row.f_star_verified else "no",
+            forces, row.source, str(row.n_sessions)
+        )
+    _out.print(table)
+    return EXIT_OK
+
+
+@pool_app.command("show")
+@exits_cleanly
+def pool_show(
+    object_id: str = typer.Argument(..., help="The object's id."),
+    pool: Path = PoolOption,
+    json_output: bool = JsonOption,
+) -> int:
+    """Show every session of one object, oldest first, with its trials."""
+    sessions = Pool(pool).sessions(object_id)
+    if not sessions:
+        raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
+    if json_output:
+        print_json({"object": object_id, "sessions": [{**s.record, "dir": str(s.dir)} for s in sessions]})
+        return EXIT_OK
+    for s in sessions:
+        f_star = f"{s.f_star_n:.2f} N" if s.f_star_n is not None else "none"
+        if s.f_star_n is not None:
+            f_star += " (verified)" if s.verified else " (not verified)"
+        protocol_n = s.record.get("f_star_protocol_n")
+        if protocol_n is not None and protocol_n != s.f_star_n:
+            f_star += f", protocol {protocol_n:.2f} N"
+        _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
+        if s.record.get("failure_reason"):
+            _out.print(f"  reason: {s.record['failure_reason']}", markup=False)
+        for t in s.trials:
+            force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
+            log = t.log_path.relative_to(s.dir)
+            _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
+        for lift in (s.record.get("verification") or {}).get("lifts", []):
+            role = f"  ({lift['evidence'].replace('_', ' ')})" if lift.get("evidence") else ""
+            _out.print(f"  verification lift {lift['index']}: {lift['outcome']} at {lift['target_force_n']:.2f} N  "
+                       f"{lift['log']}{role}", markup=False)
+        _out.print(f"  in {s.dir}", markup=False)
+    return EXIT_OK
+
+
+pool_app.command("describe")(describe_command)
+pool_app.command("import")(import_command)
+pool_app.command("pending")(pending_command)
+pool_app.command("check")(check_command)
