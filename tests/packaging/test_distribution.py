@@ -22,6 +22,10 @@ def test_wheel_puts_only_forcepool_into_site_packages(tmp_path: Path) -> None:
     assert {name for name in top_level if not name.endswith(".dist-info")} == {"forcepool"}
     for part in PARTS:
         assert f"forcepool/{part}/__init__.py" in names
+    # Every module of the source tree is in the wheel (a subpackage missing from pyproject's list would not be).
+    sources = {f"forcepool/{path.relative_to(ROOT).as_posix()}"
+               for part in PARTS for path in (ROOT / part).rglob("*.py")}
+    assert sources <= set(names), sorted(sources - set(names))
     assert "forcepool/datasets/objects.toml" in names
     assert not any(name.startswith("forcepool/tests") for name in names)
 
