@@ -115,11 +115,6 @@ def judge_grasp(
     return GraspJudgement(paper, paper, False, reason)
 
 
-def is_simulated(rig: Rig) -> bool:
-    """Whether the rig's physics is the built-in simulation (where a crush can be judged from the catalog)."""
-    return type(rig).__module__.startswith("forcepool.sim.")
-
-
 @dataclass
 class GraspCheck:
     """A grasp check as run and recorded: the machine's result, the judgement, and the record's directory."""
@@ -202,7 +197,7 @@ def run_grasp_check(
         params, force_n, hold_s, open_gap_mm=rig.gripper.open_gap_mm, min_gap_mm=rig.gripper.min_gap_mm,
         object_width_mm=physical.grasp_width_mm,
     )
-    simulated = is_simulated(rig)
+    simulated = rig.simulated
     rig_record = rig.describe()
     started_at = utc_now()
     builder = _CheckBuilder(pool.root, obj.id)

@@ -224,6 +224,9 @@ class Rig(abc.ABC):
     arm: Arm
     clock: Clock
     force_limit_n: float
+    #: Whether the object and its physics are simulated, so that what the simulation's forces do to it (a crush
+    #: above the catalog's crush force) can be judged; a rig of real hardware says False.
+    simulated: bool = False
 
     @abc.abstractmethod
     def prepare_trial(self, obj: PhysicalObject) -> None:

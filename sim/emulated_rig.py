@@ -77,6 +77,7 @@ class EmulatedRig(Rig):
     """PyBullet physics behind an emulated XM430 pair and an emulated FORTE board, driven by the real drivers."""
 
     name = "emulated"
+    simulated = True
 
     def __init__(self, settings: SimSettings | None = None, seed: int = 0, force_limit_n: float = 10.0) -> None:
         """Start the world and both emulators, and open the real drivers on the emulators' pseudo-terminals."""

@@ -15,6 +15,7 @@ class SimRig(Rig):
     """The PyBullet rig: gripper, tactile pads, wrist camera and lift arm on simulated time, seeded noise."""
 
     name = "sim"
+    simulated = True
 
     def __init__(self, settings: SimSettings, seed: int = 0, force_limit_n: float = 10.0) -> None:
         """Build the world and its backends; ``force_limit_n`` (N) is the grasp force ceiling of the gripper."""

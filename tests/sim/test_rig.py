@@ -28,6 +28,14 @@ def test_registry_opens_the_sim_rig() -> None:
         assert description["seed"] == 3
 
 
+def test_a_rig_says_whether_its_physics_is_simulated() -> None:
+    """The grasp check judges a crush only where the physics is simulated: the sim and emulated rigs, not hardware."""
+    from forcepool.drivers.hardware_rig import HardwareRig
+    from forcepool.sim.emulated_rig import EmulatedRig
+
+    assert SimRig.simulated and EmulatedRig.simulated and not HardwareRig.simulated
+
+
 def test_unknown_setting_is_a_configuration_error() -> None:
     with pytest.raises(ConfigurationError, match="pad_stifness"):
         open_sim_rig(pad_stifness=100.0)
