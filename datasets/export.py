@@ -32,7 +32,6 @@ is then replaced.
 
 from __future__ import annotations
 
-import csv
 import importlib.metadata
 import json
 import os
@@ -45,6 +44,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from forcepool.datasets.export_formats import BUILTIN_FORMATS, ExportFormat, export_format
 from forcepool.datasets.import_pool import EXPFORCE_COLUMNS
 from forcepool.datasets.pool import Pool, SessionRecord, fsync_path, fsync_tree
 from forcepool.datasets.pool_table import load_pool_table
@@ -61,17 +61,14 @@ __all__ = [
     "kfold_splits",
 ]
 
-#: The export formats.
-FORMATS: tuple[str, ...] = ("jsonl", "imagefolder", "expforce-csv")
+#: The built-in export formats (see forcepool.datasets.export_formats; others come from entry points).
+FORMATS: tuple[str, ...] = tuple(BUILTIN_FORMATS)
 #: Protocol parameters that may differ between exported sessions without --allow-mixed-protocols.
 TRIAL_BOUND_PARAMETERS: tuple[str, ...] = ("force_limit_n", "force_limit_margin_n", "timeouts_s")
 MANIFEST_NAME = "manifest.json"
 _MAX_PARAMETERS_SHOWN = 6
 #: The manifest's "generator" value that marks a directory as a forcepool export (so it may be replaced).
 GENERATOR = "forcepool export"
-JSONL_NAME = "pool.jsonl"
-CSV_NAME = "pool.csv"
-METADATA_NAME = "metadata.jsonl"
 FOLDS_DIR = "folds"
 UNITS = {"mass_g": "g", "f_star_n": "N", "trial_forces_n": "N", "Mass": "g", "Gripping Force": "N"}
 
@@ -262,21 +259,7 @@ def _image_name(object_id: str, source: Path) -> str:
     return object_id + source.suffix.lower()
 
 
-def _write_jsonl(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    with open(path, "w", encoding="utf-8") as handle:
-        for row in rows:
-            handle.write(json.dumps(row, ensure_ascii=False, allow_nan=False) + "\n")
-
-
-def _csv_object_names(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
-    """The Object value per id: the name, or "name (id)" where two objects share a name."""
-    counts: dict[str, int] = {}
-    for row in rows:
-        counts[row["name"]] = counts.get(row["name"], 0) + 1
-    return {row["id"]: row["name"] if counts[row["name"]] == 1 else f"{row['name']} ({row['id']})" for row in rows}
-
-
-def _write_folds(out: Path, splits: list[dict[str, list[str]]], keys: dict[str, str], fmt: str, folds: int,
+def _write_folds(out: Path, splits: list[dict[str, list[str]]], keys: dict[str, str], fmt: ExportFormat, folds: int,
                  seed: int | None, summary: ExportSummary) -> None:
     """Write one folds/fold-<k>.json per split, naming objects by the format's key; listed in summary.folds."""
     (out / FOLDS_DIR).mkdir()
@@ -285,7 +268,7 @@ def _write_folds(out: Path, splits: list[dict[str, list[str]]], keys: dict[str, 
         name = f"{FOLDS_DIR}/fold-{k}.json"
         members = split["query"] + split["pool"]
         document = {"fold": k, "folds": folds, "seed": seed,
-                    "key": "Object" if fmt == "expforce-csv" else "id",
+                    "key": fmt.key_field,
                     "query": [keys.get(i, i) for i in split["query"]],
                     "pool": [keys.get(i, i) for i in split["pool"]],
                     "not_exported": sorted(keys.get(i, i) for i in members if i not in exported)}
@@ -310,8 +293,7 @@ def export_pool(
     layouts. Raises ConfigurationError for a bad format, a bad --folds, or an out that is neither empty nor a
     previous export; PoolError for an unreadable pool or a failed write (the previous export, if any, stays).
     """
-    if fmt not in FORMATS:
-        raise ConfigurationError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    layout = export_format(fmt)
     out = Path(out).absolute()
     table = load_pool_table(Path(pool_root))
     pool = Pool(Path(pool_root))
@@ -334,9 +316,9 @@ def export_pool(
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp.mkdir()
-        keys = _write_format(tmp, fmt, rows, summary)
+        keys = _write_format(tmp, layout, rows, summary)
         if splits is not None:
-            _write_folds(tmp, splits, keys, fmt, folds, seed, summary)
+            _write_folds(tmp, splits, keys, layout, folds, seed, summary)
         manifest = _manifest(tmp, fmt, pool, protocols, rows, folds, seed, summary)
         (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
         fsync_tree(tmp)
@@ -402,17 +384,12 @@ def _manifest(tmp: Path, fmt: str, pool: Pool, protocols: list[dict[str, Any]], 
     }
 
 
-def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: ExportSummary) -> dict[str, str]:
+def _write_format(tmp: Path, fmt: ExportFormat, rows: list[dict[str, Any]], summary: ExportSummary) -> dict[str, str]:
     """Write the format's files into tmp; fill summary.exported and the image lists; return each exported id's key
     in the format (the id, or the CSV's Object value)."""
-    if fmt == "expforce-csv":
-        massless = [row["id"] for row in rows if row["mass_g"] is None]
-        if massless:
-            raise ConfigurationError(f"expforce-csv needs every object's mass; no mass_g in the session of "
-                                     f"{_few(massless)}", hint="export as jsonl, which allows a null mass")
-    images_dir = tmp / "images" if fmt == "jsonl" else tmp
+    fmt.prepare(rows)
+    images_dir = tmp / fmt.images_dir if fmt.images_dir else tmp
     images_dir.mkdir(exist_ok=True)
-    names = _csv_object_names(rows)
     records: list[dict[str, Any]] = []
     keys: dict[str, str] = {}
     for row in rows:
@@ -421,40 +398,19 @@ def _write_format(tmp: Path, fmt: str, rows: list[dict[str, Any]], summary: Expo
         if source is not None:
             name = _image_name(row["id"], source)
             shutil.copyfile(source, images_dir / name)
-            image = (Path("images") / name).as_posix() if fmt == "jsonl" else name
-        elif fmt == "imagefolder":
+            image = (images_dir / name).relative_to(tmp).as_posix()
+        elif fmt.needs_image:
             summary.left_out_no_image.append(row["id"])
             continue
         else:
             summary.without_image.append(row["id"])
         summary.exported.append(row["id"])
-        record = {k: row[k] for k in ("id", "name", "category", "mass_g", "description")}
-        if fmt == "jsonl":
-            records.append({**record, "image": image, "f_star_n": row["f_star_n"],
-                            "f_star_verified": row["f_star_verified"], "trial_forces_n": row["trial_forces_n"],
-                            "source": row["source"]})
-            keys[row["id"]] = row["id"]
-        elif fmt == "imagefolder":
-            records.append({"file_name": image, **record, "f_star_n": row["f_star_n"],
-                            "f_star_verified": row["f_star_verified"], "trial_forces_n": row["trial_forces_n"],
-                            "source": row["source"]})
-            keys[row["id"]] = row["id"]
-        else:
-            records.append({"Object": names[row["id"]], "Image": image or "", "Mass": repr(row["mass_g"]),
-                            "Gripping Force": repr(row["f_star_n"])})
-            keys[row["id"]] = names[row["id"]]
+        records.append(fmt.record(row, image))
+        keys[row["id"]] = fmt.key(row)
     if not summary.exported:
         raise ConfigurationError("no object to export: none of the objects with an F* has an image, which "
-                                 f"{fmt} needs ({_few(summary.left_out_no_image)})")
-    if fmt == "jsonl":
-        _write_jsonl(tmp / JSONL_NAME, records)
-    elif fmt == "imagefolder":
-        _write_jsonl(tmp / METADATA_NAME, records)
-    else:
-        with open(tmp / CSV_NAME, "w", encoding="utf-8", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(EXPFORCE_COLUMNS))
-            writer.writeheader()
-            writer.writerows(records)
+                                 f"{fmt.name} needs ({_few(summary.left_out_no_image)})")
+    fmt.write(tmp, records)
     return keys
 
 
