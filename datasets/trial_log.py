@@ -62,6 +62,32 @@ _OWN_METADATA = "forcepool_log"
 
 _NUM = {"type": "number"}
 _NUM_OR_NULL = {"type": ["number", "null"]}
+
+
+@dataclass(frozen=True)
+class FlatTopic:
+    """A JSON topic of flat records, declared once: its schema name and its fields (in order) with their JSON
+    types. The writer's payloads, the MCAP schema and the reader's table columns all come from it."""
+
+    schema_name: str
+    fields: dict[str, dict[str, Any]]
+
+    def schema(self) -> dict[str, Any]:
+        """The JSON schema registered in the MCAP file."""
+        return {"type": "object", "properties": self.fields, "required": list(self.fields)}
+
+
+#: The state and command topics, one row per message in the reader's tables.
+FLAT_TOPICS: dict[str, FlatTopic] = {
+    "/gripper/state": FlatTopic("forcepool.GripperState",
+                                {"t_s": _NUM, "gap_mm": _NUM, "commanded_gap_mm": _NUM_OR_NULL}),
+    "/gripper/command": FlatTopic("forcepool.GripperCommand", {"t_s": _NUM, "gap_mm": _NUM}),
+    "/arm/state": FlatTopic("forcepool.ArmState", {"t_s": _NUM, "height_mm": _NUM}),
+    "/arm/command": FlatTopic("forcepool.ArmCommand", {"t_s": _NUM, "target_height_mm": _NUM_OR_NULL,
+                                                       "speed_mm_s": _NUM_OR_NULL, "stop": {"type": "boolean"}}),
+}
+# /tactile is not flat (the two finger forces are one array, and the table adds the host receipt time) and the
+# events are not a table: both are declared on their own.
 _JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/tactile": ("forcepool.Tactile", {
         "type": "object",
@@ -69,19 +95,7 @@ _JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                                                         "maxItems": 2},
                        "grasp_force_n": _NUM, "slip": {"type": "boolean"}},
         "required": ["t_s", "finger_forces_n", "grasp_force_n", "slip"]}),
-    "/gripper/state": ("forcepool.GripperState", {
-        "type": "object",
-        "properties": {"t_s": _NUM, "gap_mm": _NUM, "commanded_gap_mm": _NUM_OR_NULL},
-        "required": ["t_s", "gap_mm", "commanded_gap_mm"]}),
-    "/gripper/command": ("forcepool.GripperCommand", {
-        "type": "object", "properties": {"t_s": _NUM, "gap_mm": _NUM}, "required": ["t_s", "gap_mm"]}),
-    "/arm/state": ("forcepool.ArmState", {
-        "type": "object", "properties": {"t_s": _NUM, "height_mm": _NUM}, "required": ["t_s", "height_mm"]}),
-    "/arm/command": ("forcepool.ArmCommand", {
-        "type": "object",
-        "properties": {"t_s": _NUM, "target_height_mm": _NUM_OR_NULL, "speed_mm_s": _NUM_OR_NULL,
-                       "stop": {"type": "boolean"}},
-        "required": ["t_s", "target_height_mm", "speed_mm_s", "stop"]}),
+    **{topic: (flat.schema_name, flat.schema()) for topic, flat in FLAT_TOPICS.items()},
     "/protocol/events": ("forcepool.ProtocolEvent", {
         "type": "object",
         "properties": {"t_s": _NUM, "kind": {"type": "string"}, "text": {"type": "string"},
@@ -206,6 +220,12 @@ class TrialLogWriter:
         ns = self._ns(t_s)
         self._add(self._channels[topic], ns, _ENCODE(payload).encode(), ns)
 
+    def _flat(self, topic: str, t_s: float, **values: Any) -> None:
+        """Log one record of a flat topic: its time and every other field of its declaration."""
+        payload = {"t_s": t_s, **values}
+        assert list(payload) == list(FLAT_TOPICS[topic].fields), f"{topic}: fields {list(payload)}"
+        self._json(topic, t_s, payload)
+
     # -- topics -------------------------------------------------------------------------------------------
     def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float] | list[float],
                 slip: bool) -> None:
@@ -227,27 +247,25 @@ class TrialLogWriter:
 
     def gripper_state(self, t_s: float, gap_mm: float, commanded_gap_mm: float | None) -> None:
         """Log the gripper's measured inter-finger gap and the gap it was commanded to, in millimetres."""
-        self._json("/gripper/state", t_s, {"t_s": t_s, "gap_mm": float(gap_mm),
-                                           "commanded_gap_mm": None if commanded_gap_mm is None
-                                           else float(commanded_gap_mm)})
+        self._flat("/gripper/state", t_s, gap_mm=float(gap_mm),
+                   commanded_gap_mm=None if commanded_gap_mm is None else float(commanded_gap_mm))
 
     def gripper_command(self, t_s: float, gap_mm: float) -> None:
         """Log a gripper command as it is sent: the target inter-finger gap in millimetres."""
-        self._json("/gripper/command", t_s, {"t_s": t_s, "gap_mm": float(gap_mm)})
+        self._flat("/gripper/command", t_s, gap_mm=float(gap_mm))
 
     def arm_state(self, t_s: float, height_mm: float) -> None:
         """Log the arm's measured lift height in millimetres."""
-        self._json("/arm/state", t_s, {"t_s": t_s, "height_mm": float(height_mm)})
+        self._flat("/arm/state", t_s, height_mm=float(height_mm))
 
     def arm_command(self, t_s: float, target_height_mm: float, speed_mm_s: float) -> None:
         """Log an arm move command as it is sent: target height (mm) and speed (mm/s)."""
-        self._json("/arm/command", t_s, {"t_s": t_s, "target_height_mm": float(target_height_mm),
-                                         "speed_mm_s": float(speed_mm_s), "stop": False})
+        self._flat("/arm/command", t_s, target_height_mm=float(target_height_mm), speed_mm_s=float(speed_mm_s),
+                   stop=False)
 
     def arm_stop(self, t_s: float) -> None:
         """Log an arm stop command as it is sent."""
-        self._json("/arm/command", t_s, {"t_s": t_s, "target_height_mm": None, "speed_mm_s": None,
-                                         "stop": True})
+        self._flat("/arm/command", t_s, target_height_mm=None, speed_mm_s=None, stop=True)
 
     def pregrasp_image(self, t_s: float, rgb: np.ndarray, frame_id: str = "wrist_camera") -> bytes:
         """Log the pre-grasp image, an (H, W, 3) uint8 RGB array, as a PNG foxglove.CompressedImage.
@@ -356,10 +374,7 @@ def _decode_metadata_value(value: str) -> Any:
 
 _COLUMNS = {
     "/tactile": ["log_t_s", "t_s", "left_force_n", "right_force_n", "grasp_force_n", "slip"],
-    "/gripper/state": ["t_s", "gap_mm", "commanded_gap_mm"],
-    "/gripper/command": ["t_s", "gap_mm"],
-    "/arm/state": ["t_s", "height_mm"],
-    "/arm/command": ["t_s", "target_height_mm", "speed_mm_s", "stop"],
+    **{topic: list(flat.fields) for topic, flat in FLAT_TOPICS.items()},
 }
 
 
