@@ -22,7 +22,6 @@ naming the file, the object and the field.
 from __future__ import annotations
 
 import difflib
-import importlib.resources
 import math
 import re
 import tomllib
@@ -264,7 +263,9 @@ def parse_catalog_text(text: str, source: str = "<string>") -> Catalog:
 
 def builtin_catalog_text() -> str:
     """The text of the built-in objects.toml shipped with forcepool.datasets."""
-    return importlib.resources.files("forcepool.datasets").joinpath(BUILTIN_NAME).read_text(encoding="utf-8")
+    # Beside this module, not through importlib.resources: forcepool.datasets is a namespace package, and Python
+    # 3.11's resource reader fails on the path an editable install gives one.
+    return Path(__file__).with_name(BUILTIN_NAME).read_text(encoding="utf-8")
 
 
 def load_catalog(extra_files: Sequence[Path] = ()) -> Catalog:

@@ -1,4 +1,5 @@
-"""The distribution installs under the one import name `forcepool`, so it sits beside Hugging Face `datasets`."""
+"""The distribution installs under the one import name `forcepool`, so it sits beside Hugging Face `datasets`; the
+repository's root folders are namespace portions of it (no __init__.py), so they shadow nothing run from the root."""
 
 from __future__ import annotations
 
@@ -20,8 +21,6 @@ def test_wheel_puts_only_forcepool_into_site_packages(tmp_path: Path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     top_level = {name.split("/")[0] for name in names}
     assert {name for name in top_level if not name.endswith(".dist-info")} == {"forcepool"}
-    for part in PARTS:
-        assert f"forcepool/{part}/__init__.py" in names
     # Every module of the source tree is in the wheel (a subpackage missing from pyproject's list would not be).
     sources = {f"forcepool/{path.relative_to(ROOT).as_posix()}"
                for part in PARTS for path in (ROOT / part).rglob("*.py")}
@@ -47,3 +46,12 @@ def test_collect_help_imports_no_command_and_no_heavy_library() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert "run " in proc.stdout and "calibrate" in proc.stdout
     assert proc.stdout.strip().splitlines()[-1] == "loaded:"
+
+
+def test_python_run_from_the_repository_root_finds_the_installed_packages() -> None:
+    """The root folders are namespace portions (no __init__.py), so a notebook or a `python -c` in the clone gets
+    Hugging Face's `datasets`, not the repository's folder of that name; forcepool's own is forcepool.datasets."""
+    code = ("import datasets, forcepool.datasets.pool as pool\n"
+            "print(hasattr(datasets, 'load_dataset'), pool.__name__)\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert proc.stdout.split() == ["True", "forcepool.datasets.pool"]

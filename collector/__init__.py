@@ -1,1 +1,0 @@
-"""The protocol state machine, the trial and campaign runner, and the `collect` command line."""

@@ -1,1 +1,0 @@
-"""The PyBullet world of the rig, its sim backends of the device interfaces, and device emulators."""
