@@ -17,6 +17,7 @@ Not thread-safe: a driver feeds it from its reader thread and reads it from the 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import os
 import threading
@@ -153,6 +154,10 @@ class _Ring:
             self._data[self.capacity : self.capacity + rest] = rows[first:]
         self._end = (end + n) % self.capacity
         self.count += n
+
+    def shift(self, offset: np.ndarray) -> None:
+        """Add offset to every stored row (both copies), as when the rows' reference changes."""
+        self._data += offset
 
     def last(self, n: int) -> np.ndarray:
         """The newest min(n, available) rows, oldest first (a view: copy before keeping)."""
@@ -313,7 +318,10 @@ class _ForceSmoother:
         return float(self._state[0, 0]), float(self._state[0, 1])
 
 
-_WINDOW_INDEX: dict[tuple[int, int], np.ndarray] = {}
+@functools.lru_cache(maxsize=32)
+def _window_index(n: int, width: int) -> np.ndarray:
+    """The (n, width) row indices of n consecutive windows; a read always brings one of a few batch sizes."""
+    return np.arange(n)[:, None] + np.arange(width)[None, :]
 
 
 def _sliding_median(rows: np.ndarray, width: int) -> np.ndarray:
@@ -323,11 +331,7 @@ def _sliding_median(rows: np.ndarray, width: int) -> np.ndarray:
     over a sliding_window_view for these small sizes.
     """
     n = len(rows) - width + 1
-    index = _WINDOW_INDEX.get((n, width))
-    if index is None:
-        index = np.arange(n)[:, None] + np.arange(width)[None, :]
-        _WINDOW_INDEX[(n, width)] = index
-    block = rows[index]
+    block = rows[_window_index(n, width)]
     if width % 2:
         return np.partition(block, width // 2, axis=1)[:, width // 2, :]
     return np.median(block, axis=1)
@@ -439,8 +443,8 @@ class TactilePipeline:
         self.baseline = raw.mean(axis=0)
         self.zeroed = True
         # Re-express the buffered filtered samples against the new baseline, so that the median window and the
-        # touch reference stay consistent (every stored row, both copies, shifts by the same amount).
-        self._filtered._data -= self.baseline - old
+        # touch reference stay consistent.
+        self._filtered.shift(old - self.baseline)
         if self._smoother is not None:
             self._smoother.reset()
             self._smoothed = None
