@@ -35,12 +35,8 @@ import can
 
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import DeviceInfo
-from forcepool.drivers.tactile_pipeline import (
-    PipelineSettings,
-    StreamingTactileSensor,
-    StreamSettings,
-    calibration_argument,
-)
+from forcepool.drivers.tactile_pipeline import PipelineSettings
+from forcepool.drivers.tactile_stream import StreamingTactileSensor, StreamSettings, calibration_argument
 from forcepool.protocols.can_tactile import CanFrameLayout, CanTactileDecoder, FrameVerdict
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 

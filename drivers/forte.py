@@ -31,12 +31,8 @@ import serial
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import DeviceInfo
 from forcepool.drivers.serial_port import open_serial
-from forcepool.drivers.tactile_pipeline import (
-    PipelineSettings,
-    StreamingTactileSensor,
-    StreamSettings,
-    calibration_argument,
-)
+from forcepool.drivers.tactile_pipeline import PipelineSettings
+from forcepool.drivers.tactile_stream import StreamingTactileSensor, StreamSettings, calibration_argument
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.protocols.forte import ForteLineParser
 
