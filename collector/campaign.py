@@ -25,8 +25,8 @@ from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams, ceil_to_step
-from forcepool.collector.protocol import Outcome, TrialMachine
 from forcepool.collector.trial import StepCallback, TrialRunner
+from forcepool.collector.trial_machine import Outcome, TrialMachine
 from forcepool.collector.verification import Verification, VerificationLift, lift_held, verify_label
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder

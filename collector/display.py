@@ -12,7 +12,7 @@ from rich.text import Text
 
 from forcepool.collector.campaign import CampaignResult, TrialSummary
 from forcepool.collector.machine_io import Observation
-from forcepool.collector.protocol import TrialMachine
+from forcepool.collector.trial_machine import TrialMachine
 from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 
 

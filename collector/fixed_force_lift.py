@@ -3,7 +3,7 @@
 This is the one lift that tests a single force, used by the grasp check (forcepool.collector.grasp_check, a long
 hold judged against F*) and by label verification (forcepool.collector.verification, a short hold at each 0.25 N
 level). :class:`FixedForceLift` is a pure state machine on the trial's base
-(forcepool.collector.protocol.ProtocolMachine), so the trial runner drives and logs it like a trial:
+(forcepool.collector.trial_machine.MeasurementMachine), so the trial runner drives and logs it like a trial:
 
 open, zero, (take the pre-grasp image), approach, close until the grasp force has settled at the target (the
 force-holding controller of forcepool.collector.grip), lift at the protocol's speed (ramped up over
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from forcepool.collector.grip import ForceHold, GripWatch
 from forcepool.collector.machine_io import MoveArm, Observation
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import ProtocolMachine
+from forcepool.collector.trial_machine import MeasurementMachine
 from forcepool.protocols.errors import ConfigurationError
 
 #: How many speed steps the lift's ramp takes (each a MoveArm at a higher speed).
@@ -102,7 +102,7 @@ class LiftResult:
         return self.outcome is LiftOutcome.HELD or self.outcome in DID_NOT_HOLD
 
 
-class FixedForceLift(ProtocolMachine):
+class FixedForceLift(MeasurementMachine):
     """A fixed-force lift as a state machine (see the module docstring).
 
     target_force_n: the grasp force to hold (at most the force limit less its margin); hold_s: how long to hold
@@ -260,15 +260,15 @@ class FixedForceLift(ProtocolMachine):
             self._enter(LiftState.LOWERING, obs)
 
     _handlers = {
-        LiftState.OPENING: ProtocolMachine._opening,
-        LiftState.ZEROING: ProtocolMachine._zeroing,
-        LiftState.CAPTURING: ProtocolMachine._capturing,
+        LiftState.OPENING: MeasurementMachine._opening,
+        LiftState.ZEROING: MeasurementMachine._zeroing,
+        LiftState.CAPTURING: MeasurementMachine._capturing,
         LiftState.APPROACHING: _approaching,
         LiftState.CLOSING: _closing,
         LiftState.LIFTING: _lifting,
         LiftState.HOLDING: _holding,
-        LiftState.LOWERING: ProtocolMachine._lowering,
-        LiftState.RELEASING: ProtocolMachine._releasing,
+        LiftState.LOWERING: MeasurementMachine._lowering,
+        LiftState.RELEASING: MeasurementMachine._releasing,
     }
 
     # -- helpers --------------------------------------------------------------------------------------------------

@@ -4,7 +4,7 @@
 been lost (the object dropped), and when a new slip event starts. :class:`ForceHold` is the force-holding controller
 that moves the commanded gap until the measured grasp force sits at a target, and says when it has settled there.
 
-The trial (forcepool.collector.protocol), the fixed-force lift of the grasp check and of label verification
+The trial (forcepool.collector.trial_machine), the fixed-force lift of the grasp check and of label verification
 (forcepool.collector.fixed_force_lift) and teleoperation (forcepool.collector.teleop) are all built from these two,
 so a slip, a drop or the force limit means the same thing in each. Both are pure: observations in, decisions out.
 """

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from forcepool.collector.protocol import Outcome
+from forcepool.collector.trial_machine import Outcome
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import PoolError

@@ -6,7 +6,7 @@ measured grasp force sits at the target), lifts 50 mm, sees whether the object h
 force. F* is accepted only with evidence (see :func:`check_evidence`): a lift at F* that held without slip, and a
 lift at F* - 0.25 N that did not hold (it slipped or dropped), unless F* is the 0.25 N minimum.
 
-Like :class:`forcepool.collector.protocol.TrialMachine`, :class:`TeleopMachine` does no I/O, never sleeps and never
+Like :class:`forcepool.collector.trial_machine.TrialMachine`, :class:`TeleopMachine` does no I/O, never sleeps and never
 calls a device: :meth:`TeleopMachine.command` takes one operator command, :meth:`TeleopMachine.step` takes the
 latest :class:`Observation` and returns the :class:`Command` objects to send. The force only changes between lifts:
 during a lift it is held at the target (the same controller and grip watch as every fixed-force lift, see
@@ -48,7 +48,7 @@ from forcepool.collector.machine_io import (
     ZeroTactile,
 )
 from forcepool.collector.params import ForceHoldSettings, ProtocolParams
-from forcepool.collector.protocol import SetDown
+from forcepool.collector.trial_machine import SetDown
 from forcepool.protocols.errors import ConfigurationError
 
 #: The command words, in the order the help lists them.

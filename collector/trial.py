@@ -16,7 +16,7 @@ import numpy as np
 
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
-from forcepool.collector.protocol import TrialMachine, TrialResult
+from forcepool.collector.trial_machine import TrialMachine, TrialResult
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import DeviceError
 
@@ -26,7 +26,7 @@ _log = logging.getLogger(__name__)
 STATE_LOG_PERIOD_S = 0.01
 
 
-class TrialLog(Protocol):
+class TrialLogSink(Protocol):
     """What the runner writes a trial's log through (forcepool.collector.log_worker.QueuedTrialLog is one).
 
     failure says why the log cannot be written any more (None while it can): the runner then stops the trial in
@@ -62,7 +62,7 @@ class TrialRunner:
     def __init__(
         self,
         rig: Rig,
-        log: TrialLog,
+        log: TrialLogSink,
         on_step: StepCallback | None = None,
         display_every: int = 25,
         interrupt: OperatorInterrupt | None = None,

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import pytest
 
 from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
-from forcepool.collector.protocol import TrialMachine
+from forcepool.collector.trial_machine import TrialMachine
 
 
 @dataclass

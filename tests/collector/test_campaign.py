@@ -15,7 +15,7 @@ import pytest
 from forcepool.collector.campaign import run_campaign
 from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import State, TrialMachine
+from forcepool.collector.trial_machine import State, TrialMachine
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import load_pool_table

@@ -9,7 +9,7 @@ The trial, in states: opening -> zeroing -> capturing -> approaching -> closing 
 releasing -> done. A failure (no contact, dropped, not lifted, force limit, device fault, timeout, aborted) stops the
 arm and leaves through lowering (when lifted) and releasing, so the object is always put down and let go.
 
-:class:`ProtocolMachine` holds what every such machine shares (the interface the trial runner drives, faults, aborts,
+:class:`MeasurementMachine` holds what every such machine shares (the interface the trial runner drives, faults, aborts,
 timeouts, the common states and the exit); :class:`TrialMachine` is the trial on it, and the grasp check
 (forcepool.collector.grasp_check) is another.
 """
@@ -104,7 +104,7 @@ class SetDown:
         return MoveArm(0.0, self.params.set_down_speed_mm_s)
 
 
-class ProtocolMachine:
+class MeasurementMachine:
     """What the trial and the grasp check share: a pure state machine that opens, zeroes, captures the pre-grasp
     image, does its own grasp and lift, and always leaves through lowering and releasing.
 
@@ -294,7 +294,7 @@ class ProtocolMachine:
             self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
 
 
-class TrialMachine(ProtocolMachine):
+class TrialMachine(MeasurementMachine):
     """The state machine of one trial.
 
     object_width_mm, when known, lets the gripper close fast to just short of the object before closing slowly;
@@ -451,15 +451,15 @@ class TrialMachine(ProtocolMachine):
             self._enter(State.LOWERING, obs)
 
     _handlers = {
-        State.OPENING: ProtocolMachine._opening,
-        State.ZEROING: ProtocolMachine._zeroing,
-        State.CAPTURING: ProtocolMachine._capturing,
+        State.OPENING: MeasurementMachine._opening,
+        State.ZEROING: MeasurementMachine._zeroing,
+        State.CAPTURING: MeasurementMachine._capturing,
         State.APPROACHING: _approaching,
         State.CLOSING: _closing,
         State.LIFTING: _lifting,
         State.SETTLING: _settling,
-        State.LOWERING: ProtocolMachine._lowering,
-        State.RELEASING: ProtocolMachine._releasing,
+        State.LOWERING: MeasurementMachine._lowering,
+        State.RELEASING: MeasurementMachine._releasing,
     }
 
     # -- helpers --------------------------------------------------------------------------------------------------

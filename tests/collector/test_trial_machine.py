@@ -9,7 +9,7 @@ import pytest
 
 from forcepool.collector.machine_io import CaptureImage, MoveArm, Observation, SetGap, StopArm, ZeroTactile
 from forcepool.collector.params import ProtocolParams, ceil_to_step
-from forcepool.collector.protocol import Outcome, State, TrialMachine
+from forcepool.collector.trial_machine import Outcome, State, TrialMachine
 from forcepool.protocols.errors import ConfigurationError
 
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from forcepool.collector.machine_io import SetGap
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.protocol import Outcome, State, TrialMachine
+from forcepool.collector.trial_machine import Outcome, State, TrialMachine
 
 plants = st.fixed_dictionaries(
     {
