@@ -13,20 +13,12 @@ the force is the one under test). Its outcome is judged by :func:`judge_grasp`:
   ``crush_force_n``) for more than ``force_confirm_s``; it takes precedence, and the paper's judgement is kept
   beside it.
 
-Each check is recorded in the pool, next to the sessions, and never overwritten::
-
-    <pool>/grasp_checks/<object_id>/<check_id>/check.json    the record (see run_grasp_check)
-                                               grasp.mcap    the log, like a trial's
-                                               pregrasp.png  the pre-grasp image
-
-It is built in ``<pool>/grasp_checks/.staging/<check_id>`` and moved into place with one rename after its files
-are fsynced, so a crash leaves no half-written check (the same rule as the pool's sessions).
+Each check is recorded in the pool next to the sessions (see forcepool.datasets.grasp_checks).
 """
 
 from __future__ import annotations
 
 import enum
-import json
 import logging
 import math
 import time
@@ -42,16 +34,12 @@ from forcepool.collector.params import ProtocolParams
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.evaluation import OVERESTIMATE, OVERESTIMATE_FACTOR, OVERESTIMATE_MARGIN_N, judge_force
-from forcepool.datasets.pool import Pool, commit_directory, new_session_id
+from forcepool.datasets.grasp_checks import CHECK_FORMAT_VERSION, GraspCheckBuilder
+from forcepool.datasets.pool import Pool
 from forcepool.drivers.interfaces import Rig
-from forcepool.protocols.errors import ConfigurationError, PoolError
+from forcepool.protocols.errors import ConfigurationError
 
 _log = logging.getLogger(__name__)
-
-CHECKS_DIR = "grasp_checks"
-CHECK_FILE = "check.json"
-CHECK_FORMAT_VERSION = 1
-
 
 class Judgement(str, enum.Enum):
     """The paper's judgement of a commanded force against F*, plus "damaged" on simulated rigs."""
@@ -143,33 +131,6 @@ def reference_f_star(pool: Pool, object_id: str, f_star_n: float | None = None) 
     return session.f_star_n, session.session_id
 
 
-class _CheckBuilder:
-    """A grasp check's directory built in staging and moved into place atomically (like a pool session)."""
-
-    def __init__(self, pool_root: Path, object_id: str) -> None:
-        self.check_id = new_session_id()
-        self.staging_dir = pool_root / CHECKS_DIR / ".staging" / self.check_id
-        self.final_dir = pool_root / CHECKS_DIR / object_id / self.check_id
-        try:
-            self.staging_dir.mkdir(parents=True, exist_ok=False)
-        except OSError as error:
-            raise PoolError(f"{self.staging_dir}: cannot create the grasp check's staging directory: {error}") from None
-        self.log_path = self.staging_dir / "grasp.mcap"
-        self.image_path = self.staging_dir / "pregrasp.png"
-
-    def commit(self, record: dict[str, Any]) -> Path:
-        try:
-            text = json.dumps(record, indent=2, allow_nan=False, default=str)
-        except (TypeError, ValueError) as error:
-            raise PoolError(f"grasp check {self.check_id}: the record cannot be stored as JSON: {error}") from None
-        try:
-            (self.staging_dir / CHECK_FILE).write_text(text + "\n", encoding="utf-8")
-            commit_directory(self.staging_dir, self.final_dir, "grasp check")
-        except OSError as error:
-            raise PoolError(f"grasp check {self.check_id}: cannot commit it: {error}") from None
-        return self.final_dir
-
-
 def run_grasp_check(
     rig: Rig,
     obj: CatalogObject,
@@ -200,7 +161,7 @@ def run_grasp_check(
     simulated = rig.simulated
     rig_record = rig.describe()
     started_at = utc_now()
-    builder = _CheckBuilder(pool.root, obj.id)
+    builder = GraspCheckBuilder(pool.root, obj.id)
     epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
     metadata = {
         "protocol": params.as_record(),
@@ -265,25 +226,3 @@ def _outcome_record(result: LiftResult, judgement: GraspJudgement) -> dict[str, 
         "held_s": result.held_s,
         "protocol_time_s": round(result.protocol_time_s, 6),
     }
-
-
-def grasp_checks(pool: Pool, object_id: str | None = None) -> list[dict[str, Any]]:
-    """The recorded grasp checks (of one object, or all), oldest first, each its check.json with "dir" added."""
-    root = pool.root / CHECKS_DIR
-    if not root.is_dir():
-        return []
-    folders = [root / object_id] if object_id is not None else sorted(
-        p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
-    records = []
-    for folder in folders:
-        if not folder.is_dir():
-            continue
-        for check_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
-            path = check_dir / CHECK_FILE
-            try:
-                record = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError) as error:
-                raise PoolError(f"{path}: cannot read the grasp check: {error}") from None
-            records.append({**record, "dir": str(check_dir)})
-    records.sort(key=lambda r: str(r.get("check_id")))
-    return records

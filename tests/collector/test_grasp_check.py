@@ -13,10 +13,11 @@ import pytest
 
 from forcepool.collector import grasp_check
 from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
-from forcepool.collector.grasp_check import Judgement, grasp_checks, judge_grasp
+from forcepool.collector.grasp_check import Judgement, judge_grasp
 from forcepool.collector.params import ProtocolParams
 from forcepool.datasets import evaluation
 from forcepool.datasets.catalog import load_catalog
+from forcepool.datasets.grasp_checks import GraspCheckBuilder, grasp_checks
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import PoolError
@@ -83,7 +84,7 @@ def test_a_held_grasp_is_judged_by_the_offline_rule_and_never_insufficient() -> 
 
 
 def test_a_check_is_committed_whole_and_never_overwrites_one(tmp_path: Path) -> None:
-    builder = grasp_check._CheckBuilder(tmp_path, "egg")
+    builder = GraspCheckBuilder(tmp_path, "egg")
     builder.log_path.write_bytes(b"log")
     builder.final_dir.mkdir(parents=True)
     (builder.final_dir / "check.json").write_text("{}", encoding="utf-8")
