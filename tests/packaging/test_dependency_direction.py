@@ -76,3 +76,16 @@ def test_the_check_sees_imports_in_functions_and_in_strings(tmp_path: Path) -> N
     source.write_text('def f():\n    from forcepool.sim.rig import open_sim_rig\n'
                       'TARGET = "forcepool.collector.cli:main"\nDOC = "see forcepool.datasets.pool for more"\n')
     assert _imports(source) == {"forcepool.sim.rig", "forcepool.collector.cli"}
+
+
+def test_no_function_is_longer_than_80_lines() -> None:
+    """A function that does not fit on a screen does more than one thing: split it."""
+    long = []
+    for part in PARTS:
+        for path in (ROOT / part).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    lines = (node.end_lineno or node.lineno) - node.lineno + 1
+                    if lines > 80:
+                        long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({lines} lines)")
+    assert long == []
