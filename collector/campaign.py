@@ -26,7 +26,7 @@ from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.trial import StepCallback, TrialRunner
-from forcepool.collector.trial_machine import Outcome, TrialMachine
+from forcepool.collector.trial_machine import MeasurementMachine, Outcome, TrialMachine
 from forcepool.collector.verification import Verification, VerificationLift, lift_held, verify_label
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
@@ -233,7 +233,7 @@ class _TrialRecorder:
             "trial": {"index": index, "seed": self.seed, "kind": "verification"},
             "verification": {"target_force_n": target_force_n, "hold_s": params.verify_hold_s},
         }
-        self._drive(machine, log_path, metadata)  # type: ignore[arg-type]
+        self._drive(machine, log_path, metadata)
         res = machine.result
         lift = VerificationLift(
             index=index,
@@ -253,7 +253,8 @@ class _TrialRecorder:
         return lift
 
     def _drive(
-        self, machine: TrialMachine, log_path: Path, metadata: dict[str, Any], image_path: Path | None = None
+        self, machine: MeasurementMachine[Any], log_path: Path, metadata: dict[str, Any],
+        image_path: Path | None = None,
     ) -> np.ndarray | None:
         """Run machine on the rig with its log; returns the pre-grasp image (or None).
 

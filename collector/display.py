@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from rich.console import Console, Group
 from rich.live import Live
@@ -12,7 +13,7 @@ from rich.text import Text
 
 from forcepool.collector.campaign import CampaignResult, TrialSummary
 from forcepool.collector.machine_io import Observation
-from forcepool.collector.trial_machine import TrialMachine
+from forcepool.collector.trial_machine import MeasurementMachine
 from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 
 
@@ -62,7 +63,7 @@ class CampaignDisplay:
         if self._live is None:
             self.console.print(f"verification lift {index} at {target_force_n:.2f} N")
 
-    def step(self, obs: Observation, machine: TrialMachine) -> None:
+    def step(self, obs: Observation, machine: MeasurementMachine[Any]) -> None:
         """The latest observation of the running trial."""
         now = self._now
         now.state = machine.state.value if machine.state else "-"

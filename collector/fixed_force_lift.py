@@ -102,7 +102,7 @@ class LiftResult:
         return self.outcome is LiftOutcome.HELD or self.outcome in DID_NOT_HOLD
 
 
-class FixedForceLift(MeasurementMachine):
+class FixedForceLift(MeasurementMachine["LiftResult"]):
     """A fixed-force lift as a state machine (see the module docstring).
 
     target_force_n: the grasp force to hold (at most the force limit less its margin); hold_s: how long to hold

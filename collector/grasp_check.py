@@ -173,8 +173,8 @@ def run_grasp_check(
     with LogWorker() as log_worker, OperatorInterrupt() as interrupt:
         rig.prepare_trial(physical)
         with log_worker.open(builder.log_path, epoch_ns, metadata, image_path=builder.image_path) as log:
-            run = TrialRunner(rig, log, on_step=on_step, interrupt=interrupt).run(machine)  # type: ignore[arg-type]
-            result: LiftResult = run.result  # type: ignore[assignment]
+            run = TrialRunner(rig, log, on_step=on_step, interrupt=interrupt).run(machine)
+            result = run.result
             judgement = judge_grasp(
                 result.outcome, force_n, reference_n, sustained_peak_force_n=result.sustained_peak_force_n,
                 crush_force_n=obj.crush_force_n, simulated=simulated,

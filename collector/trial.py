@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Any, Callable, Generic, Protocol
 
 import numpy as np
 
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
-from forcepool.collector.trial_machine import TrialMachine, TrialResult
+from forcepool.collector.trial_machine import MeasurementMachine, ResultT
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import DeviceError
 
@@ -46,14 +46,15 @@ class TrialLogSink(Protocol):
 
 
 @dataclass
-class TrialRun:
-    """A finished trial: the machine's result and the pre-grasp image (None when the trial ended before it)."""
+class TrialRun(Generic[ResultT]):
+    """A finished run: the machine's result and the pre-grasp image (None when the run ended before it)."""
 
-    result: TrialResult
+    result: ResultT
     image: np.ndarray | None
 
 
-StepCallback = Callable[[Observation, TrialMachine], None]
+#: Called with the latest observation and the machine, every few steps (a live display).
+StepCallback = Callable[[Observation, MeasurementMachine[Any]], None]
 
 
 class TrialRunner:
@@ -77,8 +78,8 @@ class TrialRunner:
         self._fault: str | None = None
         self._last_read_error: str | None = None
 
-    def run(self, machine: TrialMachine) -> TrialRun:
-        """Run the machine to its end on the rig and return what it measured."""
+    def run(self, machine: MeasurementMachine[ResultT]) -> TrialRun[ResultT]:
+        """Run the machine (a trial, a fixed-force lift) to its end on the rig and return what it measured."""
         clock = self.rig.clock
         state_every = max(1, round(STATE_LOG_PERIOD_S / clock.period_s))
         step_index = 0

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable, ClassVar, Generic, TypeVar
 
 from forcepool.collector.grip import ForceHold, GripWatch
 from forcepool.collector.machine_io import (
@@ -104,7 +104,11 @@ class SetDown:
         return MoveArm(0.0, self.params.set_down_speed_mm_s)
 
 
-class MeasurementMachine:
+#: The result a machine builds when it ends (TrialResult, LiftResult, ...).
+ResultT = TypeVar("ResultT")
+
+
+class MeasurementMachine(Generic[ResultT]):
     """What the trial and the grasp check share: a pure state machine that opens, zeroes, captures the pre-grasp
     image, does its own grasp and lift, and always leaves through lowering and releasing.
 
@@ -147,7 +151,7 @@ class MeasurementMachine:
         self._t_prev_s = 0.0
         self._gap_command_mm = open_gap_mm
         self._abort_reason: str | None = None
-        self._result: Any = None
+        self._result: ResultT | None = None
         self._set_down = SetDown(params)
 
     # -- public ---------------------------------------------------------------------------------------------------
@@ -158,11 +162,16 @@ class MeasurementMachine:
         return self.state is self.states.DONE
 
     @property
-    def result(self) -> Any:
+    def result(self) -> ResultT:
         """The run's result; only once done."""
         if self._result is None:
             raise RuntimeError(f"the {self.what} has not ended yet")
         return self._result
+
+    @property
+    def slip_events(self) -> int:
+        """The slip events counted so far (a subclass that watches for slip counts them)."""
+        return 0
 
     @property
     def gap_command_mm(self) -> float:
@@ -294,7 +303,7 @@ class MeasurementMachine:
             self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
 
 
-class TrialMachine(MeasurementMachine):
+class TrialMachine(MeasurementMachine["TrialResult"]):
     """The state machine of one trial.
 
     object_width_mm, when known, lets the gripper close fast to just short of the object before closing slowly;
@@ -328,11 +337,6 @@ class TrialMachine(MeasurementMachine):
                                params.force_limit_n, open_gap_mm, min_gap_mm)
 
     # -- public ---------------------------------------------------------------------------------------------------
-
-    @property
-    def result(self) -> TrialResult:
-        """The trial's result; only once done."""
-        return super().result
 
     @property
     def slip_events(self) -> int:

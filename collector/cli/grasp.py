@@ -124,7 +124,7 @@ def grasp_command(
             with CampaignDisplay(err_console, obj.id, 1, params.lift_height_mm) as display:
                 display.trial_started(1)
                 check = run_grasp_check(the_rig, obj, params, experience_pool, force_n=force_n, hold_s=hold_s,
-                                        seed=seed, f_star_n=f_star_n, on_step=display.step)  # type: ignore[arg-type]
+                                        seed=seed, f_star_n=f_star_n, on_step=display.step)
     if json_output:
         print_json(_check_json(check))
     else:
