@@ -388,7 +388,7 @@ class _TeleopLoop(TrialRunner):
         self._segment_start_s = self.rig.clock.now_s()
         self._segment_wall_s = time.perf_counter()
 
-    def _close_segment(self, lift: LiftResult | None, evidence: Evidence | None = None) -> None:
+    def close_segment(self, lift: LiftResult | None, evidence: Evidence | None = None) -> None:
         segment = self._segment
         if segment is None:
             return
@@ -470,7 +470,7 @@ class _TeleopLoop(TrialRunner):
                             lift.status = LiftStatus.ABORTED
                             lift.reason = "stopped at once by a second interrupt"
                     if machine.current_lift is not None:
-                        self._close_segment(machine.current_lift)
+                        self.close_segment(machine.current_lift)
                     return True
                 quit_sent = True
                 machine.request_quit("interrupted by the operator (Ctrl-C)")
@@ -499,13 +499,13 @@ class _TeleopLoop(TrialRunner):
             if self.display is not None:
                 self.display.message(message, obs.t_s)
         for lift in machine.drain_finished_lifts():
-            self._close_segment(lift)
+            self.close_segment(lift)
             if not machine.done:
                 self._open_segment()
 
     def finish(self) -> None:
         """Close the open segment (the tail after the last lift, which is not kept)."""
-        self._close_segment(None)
+        self.close_segment(None)
 
 
 def _discard(session: SessionBuilder, pool_existed: bool) -> None:
@@ -657,7 +657,7 @@ def _release_after_error(rig: Rig, machine: TeleopMachine, loop: _TeleopLoop | N
             if lift.status is None:
                 lift.status = LiftStatus.ABORTED
                 lift.reason = f"the session ended on an error: {type(error).__name__}: {error}"
-            loop._close_segment(lift)
+            loop.close_segment(lift)
         else:
             loop.finish()
     except Exception as close_error:  # noqa: BLE001 - the original error is the one to raise
