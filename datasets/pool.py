@@ -483,10 +483,14 @@ class SessionBuilder:
         """
         with pool_lock(self.pool.root):
             self.write_record(record)
-            if self.final_dir.exists():
-                raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
+            self.check_final_dir_free()
             self.move_into_place()
         return self.final_dir
+
+    def check_final_dir_free(self) -> None:
+        """PoolError if the session's final directory exists: sessions are never overwritten."""
+        if self.final_dir.exists():
+            raise PoolError(f"{self.final_dir}: session already exists; sessions are never overwritten")
 
     def move_into_place(self) -> None:
         """Rename the staged session (its session.json written) to its final directory; the caller holds the
@@ -545,8 +549,10 @@ class SessionBuilder:
         except (TypeError, ValueError) as exc:
             raise PoolError(f"{where}: record cannot be stored as JSON: {exc}") from None
 
-        try:
-            _write_atomically(self.staging_dir / SESSION_FILE, text + "\n")
+        try:  # not fsynced here: both callers fsync the whole staged tree before it counts (commit_directory, a batch)
+            tmp = self.staging_dir / (SESSION_FILE + ".tmp")
+            tmp.write_text(text + "\n", encoding="utf-8")
+            os.replace(tmp, self.staging_dir / SESSION_FILE)
         except OSError as exc:
             raise PoolError(f"{where}: cannot write the session file: {exc}") from None
 
@@ -600,8 +606,7 @@ class SessionBatch:
         staged for :meth:`discard`); after it, the batch is committed and finishing it is only renames."""
         with pool_lock(self.pool.root):
             for builder, record in sessions:
-                if builder.final_dir.exists():
-                    raise PoolError(f"{builder.final_dir}: session already exists; sessions are never overwritten")
+                builder.check_final_dir_free()
                 builder.write_record(record)
             journal = [[builder.object_id, builder.session_id] for builder, _record in sessions]
             try:
@@ -686,11 +691,13 @@ class Pool:
 
     def object_ids(self) -> list[str]:
         """Ids of the objects that have at least one committed session, sorted."""
+        return self._object_ids(self._unfinished_batch_sessions())
+
+    def _object_ids(self, hidden: set[str]) -> list[str]:
         self._check_root()
         objects = self.root / OBJECTS_DIR
         if not objects.is_dir():
             return []
-        hidden = self._unfinished_batch_sessions()
         return sorted(p.name for p in _list_dir(objects)
                       if OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name, hidden))
 
@@ -750,8 +757,8 @@ class Pool:
         if object_id is not None and (not isinstance(object_id, str) or not OBJECT_ID_RE.match(object_id)):
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
-        ids = self.object_ids() if object_id is None else [object_id]
         hidden = self._unfinished_batch_sessions()
+        ids = self._object_ids(hidden) if object_id is None else [object_id]
         records = [self._load(oid, d) for oid in ids for d in self._session_dirs(oid, hidden)]
         records.sort(key=lambda r: (r.session_id, r.object_id))
         return records
