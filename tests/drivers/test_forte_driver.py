@@ -254,7 +254,10 @@ def test_coupled_stall_counts_nothing_and_times_out(coupled):
     board, driver, step, clock = coupled
     step((0.0, 0.0))
     board.stall()
+    # Lines written before the stall may still be in the pseudo-terminal on a loaded host: count once they are in.
     seen = driver.samples_seen
+    while driver.wait_for_samples(seen + 1, 0.2):
+        seen = driver.samples_seen
     assert board.advance(0.002, (0.0, 0.0), False) == 0
     assert not driver.wait_for_samples(seen + 1, 0.05)
     # Stalls are timed on the driver's clock (here the coupled rig's simulated time): a slow host is no stall...
