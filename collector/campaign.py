@@ -15,7 +15,7 @@ import datetime as dt
 import logging
 import statistics
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -30,29 +30,16 @@ from forcepool.collector.trial_machine import MeasurementMachine, Outcome, Trial
 from forcepool.collector.verification import Verification, VerificationLift, lift_held, verify_label
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
-from forcepool.datasets.records import SessionStatus
+from forcepool.datasets.records import AUTO_SOURCE, Session, SessionStatus, Trial
+from forcepool.datasets.records import Verification as VerificationRecord
 from forcepool.drivers.interfaces import PhysicalObject, Rig
 from forcepool.protocols.errors import PoolError
 
 _log = logging.getLogger(__name__)
 
 
-@dataclass
-class TrialSummary:
-    """One trial as recorded in the session."""
-
-    index: int
-    status: str
-    force_n: float | None
-    slip_events: int
-    tightenings: int
-    protocol_time_s: float
-    wall_time_s: float
-    reason: str | None
-    start_force_n: float | None
-    peak_force_n: float
-    image: str | None
-    log: str
+#: One trial as recorded in the session (its image and log relative to the session directory).
+TrialSummary = Trial
 
 
 @dataclass
@@ -295,7 +282,8 @@ class _TrialRecorder:
         }
         image = self._drive(machine, log_path, metadata, image_path)
         res = machine.result
-        return TrialSummary(
+        return TrialSummary.of(
+            f"trial {index} of {self.obj.id!r}",
             index=index,
             status=res.outcome.value,
             force_n=res.force_n,
@@ -325,24 +313,27 @@ def _discarded_if_lost(*paths: Path) -> Iterator[None]:
 def _session_record(
     result: CampaignResult, obj: CatalogObject, params: ProtocolParams, rig_record: dict[str, Any], seed: int,
     started_at: str,
-) -> dict[str, Any]:
+) -> Session:
     """The session record of a concluded campaign."""
-    return {
-        "object": obj.to_dict(),
-        "protocol": params.as_record(),
-        "rig": rig_record,
-        "seed": seed,
-        "started_at": started_at,
-        "ended_at": utc_now(),
-        "source": "auto",
-        "status": result.status,
-        "f_star_n": result.f_star_n,
-        "f_star_protocol_n": result.f_star_protocol_n,
-        "verified": result.verified,
-        "failure_reason": result.failure_reason,
-        "trials": [asdict(t) for t in result.trials],
-        "verification": result.verification.as_record() if result.verification else None,
-    }
+    where = f"the session of {obj.id!r}"
+    verification = result.verification
+    return Session.of(
+        where,
+        object=obj.to_dict(),
+        protocol=params.as_record(),
+        rig=rig_record,
+        seed=seed,
+        started_at=started_at,
+        ended_at=utc_now(),
+        source=AUTO_SOURCE,
+        status=result.status,
+        f_star_n=result.f_star_n,
+        f_star_protocol_n=result.f_star_protocol_n,
+        verified=result.verified,
+        failure_reason=result.failure_reason,
+        trials=result.trials,
+        verification=None if verification is None else VerificationRecord.of(where, **verification.as_record()),
+    )
 
 
 def _unfinished(f_star_protocol_n: float, reason: str, lifts: list[VerificationLift]) -> Verification:

@@ -62,7 +62,7 @@ from forcepool.collector.teleop import (
 from forcepool.collector.trial import STATE_LOG_PERIOD_S, TrialRunner
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
-from forcepool.datasets.records import SessionStatus
+from forcepool.datasets.records import Session, SessionStatus, TeleopEvidence, TeleopRecord, Trial
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import ConfigurationError
 
@@ -595,7 +595,7 @@ def _session_record(
     source: OperatorInput,
     status: str,
     reason: str | None,
-) -> dict[str, Any]:
+) -> Session:
     """The session record of the lifts loop has recorded (F* and the evidence from the machine's accept)."""
     accepted = machine.accepted if status == TeleopStatus.MEASURED else None
     roles = {}
@@ -604,34 +604,39 @@ def _session_record(
             roles[accepted.held.index] = "held_at_f_star"
         if accepted.failed is not None:
             roles[accepted.failed.index] = "failed_below_f_star"
-    trials = [{**trial, "evidence": roles.get(trial["index"])} for trial in loop.trials]
-    return {
-        "object": obj.to_dict(),
-        "protocol": params.as_record(),
-        "rig": loop.rig_record,
-        "seed": seed,
-        "started_at": started_at,
-        "ended_at": utc_now(),
-        "source": SOURCE,
-        "status": status,
-        "f_star_n": accepted.f_star_n if accepted else None,
-        "failure_reason": reason,
-        "note": note,
-        "trials": trials,
-        "teleop": {
-            "evidence": None if accepted is None else {
-                "held_trial": accepted.held.index if accepted.held else None,
-                "failed_trial": accepted.failed.index if accepted.failed else None,
-                "text": accepted.reason,
-            },
-            "rule": "F* accepted only after a lift at F* held without slip and a lift at F* - "
-                    f"{teleop.force_step_n:g} N slipped or dropped, or F* is the {teleop.min_force_n:g} N minimum",
-            "input": source.mode,
-            "operator_commands": loop.operator_commands,
-            "params": teleop.as_record(),
-            "fault": machine.fault,
-        },
-    }
+    where = f"the teleop session of {obj.id!r}"
+    trials = [Trial.of(where, **trial, evidence=roles.get(trial["index"])) for trial in loop.trials]
+    evidence = None if accepted is None else TeleopEvidence.of(
+        where,
+        held_trial=accepted.held.index if accepted.held else None,
+        failed_trial=accepted.failed.index if accepted.failed else None,
+        text=accepted.reason,
+    )
+    return Session.of(
+        where,
+        object=obj.to_dict(),
+        protocol=params.as_record(),
+        rig=loop.rig_record,
+        seed=seed,
+        started_at=started_at,
+        ended_at=utc_now(),
+        source=SOURCE,
+        status=status,
+        f_star_n=accepted.f_star_n if accepted else None,
+        failure_reason=reason,
+        note=note,
+        trials=trials,
+        teleop=TeleopRecord.of(
+            where,
+            evidence=evidence,
+            rule="F* accepted only after a lift at F* held without slip and a lift at F* - "
+                 f"{teleop.force_step_n:g} N slipped or dropped, or F* is the {teleop.min_force_n:g} N minimum",
+            input=source.mode,
+            operator_commands=loop.operator_commands,
+            params=teleop.as_record(),
+            fault=machine.fault,
+        ),
+    )
 
 
 def _emergency_release(rig: Rig) -> None:

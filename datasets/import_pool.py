@@ -27,8 +27,8 @@ from typing import Any
 
 from forcepool.datasets.catalog import MAX_FORCE_N, MAX_MASS_G, OBJECT_ID_MAX_CHARS, Catalog, load_catalog
 from forcepool.datasets.csv_rows import read_csv_table
-from forcepool.datasets.pool import IMPORTED_SOURCE, Pool, SessionBatch, SessionBuilder, pool_lock
-from forcepool.datasets.records import SessionStatus
+from forcepool.datasets.pool import Pool, SessionBatch, SessionBuilder, pool_lock
+from forcepool.datasets.records import IMPORTED_SOURCE, ImportOrigin, Session, SessionStatus
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
@@ -248,9 +248,9 @@ def _already_imported(pool: Pool, sha256: str) -> dict[int, str]:
     """Lines of the file with this content already imported into the pool, with their object ids."""
     done: dict[int, str] = {}
     for session in pool.sessions():
-        origin = session.record.get("imported_from")
-        if session.source == IMPORTED_SOURCE and isinstance(origin, dict) and origin.get("sha256") == sha256:
-            done[int(origin.get("line", -1))] = session.object_id
+        origin = session.data.imported_from
+        if session.source == IMPORTED_SOURCE and origin is not None and origin.sha256 == sha256:
+            done[origin.line] = session.object_id
     return done
 
 
@@ -264,7 +264,7 @@ def _snapshot(row: ImportRow, catalog: Catalog) -> dict[str, Any]:
 
 
 def _record(row: ImportRow, builder: SessionBuilder, catalog: Catalog, now: str, csv_path: Path,
-            sha256: str) -> dict[str, Any]:
+            sha256: str) -> Session:
     """The session record of one row, its image copied into the staged session."""
     image: str | None = None
     if row.image is not None:
@@ -272,16 +272,15 @@ def _record(row: ImportRow, builder: SessionBuilder, catalog: Catalog, now: str,
         target = builder.root / "images" / f"object{row.image.suffix.lower()}"
         shutil.copyfile(row.image, target)
         image = target.relative_to(builder.root).as_posix()
-    return {
-        "object": _snapshot(row, catalog), "protocol": dict(IMPORTED_PROTOCOL),
-        "rig": {"name": "unknown"}, "seed": 0, "started_at": now, "ended_at": now,
-        "source": IMPORTED_SOURCE, "status": SessionStatus.MEASURED,
-        "f_star_n": row.f_star_n, "failure_reason": None, "trials": [], "image": image,
-        "imported_from": {"format": "expforce-csv", "file": str(csv_path.absolute()),
-                          "sha256": sha256, "line": row.line, "object": row.object_name,
-                          "image": None if row.image is None else str(row.image),
-                          "catalog_match": row.catalog_match},
-    }
+    where = f"{csv_path}:{row.line}"
+    origin = ImportOrigin.of(where, format="expforce-csv", file=str(csv_path.absolute()), sha256=sha256, line=row.line,
+                          object=row.object_name, image=None if row.image is None else str(row.image),
+                          catalog_match=row.catalog_match)
+    return Session.of(
+        where, object=_snapshot(row, catalog), protocol=dict(IMPORTED_PROTOCOL), rig={"name": "unknown"}, seed=0,
+        started_at=now, ended_at=now, source=IMPORTED_SOURCE, status=SessionStatus.MEASURED, f_star_n=row.f_star_n,
+        failure_reason=None, trials=[], image=image, imported_from=origin,
+    )
 
 
 def _reasons(bad: list[BadRow]) -> str:
@@ -329,7 +328,7 @@ def import_expforce_csv(
 
         now = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
         batch = SessionBatch(pool)
-        staged: list[tuple[SessionBuilder, dict[str, Any]]] = []
+        staged: list[tuple[SessionBuilder, Session]] = []
         try:
             for row in todo:  # stage every session (images copied), then commit them all at once
                 builder = batch.begin_session(row.object_id)

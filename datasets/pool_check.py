@@ -19,7 +19,6 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,8 +34,9 @@ from forcepool.datasets.pool import (
     batch_journal,
     commit_directory,
     pool_lock,
-    validate_record,
+    read_session_file,
 )
+from forcepool.datasets.records import IMPORTED_SOURCE
 from forcepool.protocols.errors import PoolError
 
 #: The kinds of problem, in the order they are reported.
@@ -127,9 +127,9 @@ def _session_files(session: SessionRecord) -> list[tuple[Path, str]]:
         files.append((trial.log_path, f"trial {trial.index} log"))
         if trial.image_path is not None:
             files.append((trial.image_path, f"trial {trial.index} image"))
-    for lift in (session.record.get("verification") or {}).get("lifts", []):
-        files.append((session.dir / lift["log"], f"verification lift {lift['index']} log"))
-    if session.source == "imported" and session.image_path is not None:
+    for lift in session.data.verification.lifts if session.data.verification else []:
+        files.append((session.dir / lift.log, f"verification lift {lift.index} log"))
+    if session.source == IMPORTED_SOURCE and session.image_path is not None:
         files.append((session.image_path, "image"))
     return files
 
@@ -155,12 +155,11 @@ def _check_staged(staged: Path) -> Problem:
                                                    "killed while moving them into place; none is listed yet")
     session_file = staged / SESSION_FILE
     try:
-        record = json.loads(session_file.read_text(encoding="utf-8"))
-        validate_record(record, str(session_file))
-        object_id = record["object"]["id"]
-        if record.get("session_id") != staged.name:
+        stored, session = read_session_file(session_file)
+        object_id = session.object_id
+        if stored.get("session_id") != staged.name:
             raise PoolError(f"{session_file}: session_id does not match its directory")
-    except (OSError, ValueError, PoolError, KeyError, TypeError) as error:
+    except PoolError as error:
         return Problem("staged_dead", staged, f"staging left over by a run or import that did not finish "
                                               f"({type(error).__name__}: {error})")
     return Problem("staged_complete", staged, f"a complete session of {object_id!r} that was never moved into "
@@ -168,5 +167,5 @@ def _check_staged(staged: Path) -> Problem:
 
 
 def _final_dir(root: Path, staged: Path) -> Path:
-    record = json.loads((staged / SESSION_FILE).read_text(encoding="utf-8"))
-    return Pool(root).session_dir(record["object"]["id"], staged.name)
+    _stored, session = read_session_file(staged / SESSION_FILE)
+    return Pool(root).session_dir(session.object_id, staged.name)

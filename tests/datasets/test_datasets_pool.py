@@ -122,24 +122,25 @@ def test_commit_twice_is_an_error(helpers: SimpleNamespace, tmp_path: Path) -> N
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        (lambda r: r.pop("seed"), "missing key 'seed'"),
-        (lambda r: r.update(seed="7"), "'seed' must be int, got str"),
-        (lambda r: r.update(seed=True), "'seed' must be int, got bool"),
+        (lambda r: r.pop("seed"), "the field 'seed' is required"),
+        (lambda r: r.update(seed="7"), "seed = '7': must be a valid integer"),
+        (lambda r: r.update(seed=True), "seed = True: must be a valid integer"),
         (lambda r: r.update(status="great"),
-         "'status' must be one of measured, needs_teleop, device_fault, aborted"),
+         "status = 'great': must be 'measured', 'needs_teleop', 'device_fault' or 'aborted'"),
         (lambda r: r.update(f_star_n=None), "a 'measured' session needs 'f_star_n'"),
-        (lambda r: r.update(f_star_n=float("nan")), "'f_star_n' must be finite"),
-        (lambda r: r.update(f_star_n=1e300), r"'f_star_n' must be a number of newtons in \[0, 200\]"),
-        (lambda r: r["object"].update(mass_g="heavy"), "'object.mass_g' must be a number of grams"),
-        (lambda r: r["object"].update(mass_g=-5.0), "'object.mass_g' must be a number of grams"),
-        (lambda r: r.update(started_at="yesterday"), "'started_at' must be an ISO 8601 time"),
-        (lambda r: r.update(started_at="2026-01-01T01:00:00+01:00"), "'started_at' must be in UTC"),
-        (lambda r: r.update(ended_at="2025-12-31T00:00:00Z"), "'ended_at' .* is before"),
-        (lambda r: r["protocol"].pop("version"), "'protocol' must include 'version'"),
+        (lambda r: r.update(f_star_n=float("nan")), "f_star_n = nan: must be a finite number"),
+        (lambda r: r.update(f_star_n=1e300), r"f_star_n = 1e\+300: must be a number of newtons in \[0, 200\]"),
+        (lambda r: r["object"].update(mass_g="heavy"), "object.mass_g = 'heavy': must be a number of grams"),
+        (lambda r: r["object"].update(mass_g=-5.0), "object.mass_g = -5.0: must be a number of grams"),
+        (lambda r: r.update(started_at="yesterday"), "started_at = 'yesterday': must be an ISO 8601 time"),
+        (lambda r: r.update(started_at="2026-01-01T01:00:00+01:00"),
+         r"started_at = '2026-01-01T01:00:00\+01:00': must be in UTC"),
+        (lambda r: r.update(ended_at="2025-12-31T00:00:00Z"), "ended_at = .* is before started_at"),
+        (lambda r: r["protocol"].pop("version"), "the field 'protocol.version' is required"),
         (lambda r: r.update(object={"id": "egg"}), "object id 'egg' is not the session's"),
         (lambda r: r.update(session_id="x"), "'session_id' is set by the pool"),
-        (lambda r: r["trials"][0].pop("slip_events"), r"trials\[0\]: missing key 'slip_events'"),
-        (lambda r: r["trials"][0].update(force_n="1 N"), r"trials\[0\]: 'force_n' must be float or int or null"),
+        (lambda r: r["trials"][0].pop("slip_events"), r"the field 'trials\[0\].slip_events' is required"),
+        (lambda r: r["trials"][0].update(force_n="1 N"), r"trials\[0\].force_n = '1 N': must be a valid number"),
         (lambda r: r["trials"][0].update(log="/elsewhere/x.mcap"), "not inside the session's staging"),
         (lambda r: r["trials"][0].update(image="images/trial-9.png"), "does not exist"),
         (lambda r: r["trials"][0].update(log="../../x.mcap"), "leaves the session directory"),
@@ -257,7 +258,7 @@ def test_sigkill_just_before_the_rename(tmp_path: Path) -> None:
 
 def test_commit_directory_fsyncs_the_whole_tree_and_never_overwrites(tmp_path: Path,
                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    import forcepool.datasets.pool as pool_module
+    import forcepool.datasets.pool_files as pool_module  # the pool's atomic writes
 
     staging = tmp_path / "staging" / "tree"
     (staging / "a" / "b").mkdir(parents=True)

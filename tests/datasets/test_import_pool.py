@@ -144,7 +144,7 @@ def test_the_pool_stays_strict_for_other_sources(tmp_path: Path, helpers: Simple
         record = helpers.make_record("egg", [helpers.write_trial_files(builder, 0, n_tactile=2)])
         with pytest.raises(PoolError, match="only 'imported' sessions have a session-level 'image'"):
             builder.commit({**record, "image": None})
-        with pytest.raises(PoolError, match="'log'"):
+        with pytest.raises(PoolError, match=r"trials\[0\]\.log = None"):
             builder.commit({**record, "trials": [{**record["trials"][0], "log": None}]})
         with pytest.raises(PoolError, match="an 'imported' session has no trials"):
             builder.commit({**record, "source": IMPORTED_SOURCE})
@@ -191,7 +191,7 @@ def _kill_at_call(monkeypatch: pytest.MonkeyPatch, module: object, name: str, ca
 
 @pytest.mark.parametrize(("module_name", "function", "call"), [
     ("shutil", "copyfile", 2),  # while staging the rows (copying the second image)
-    ("forcepool.datasets.pool", "commit_directory", 3),  # after the commit point, moving the third session
+    ("forcepool.datasets.pool_batch", "commit_directory", 3),  # after the commit point, moving the third session
 ])
 def test_a_killed_import_shows_all_rows_or_none_and_the_next_writer_finishes_it(
         published: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, module_name: str, function: str,
