@@ -22,7 +22,7 @@ import enum
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.evaluation import OVERESTIMATE, OVERESTIMATE_FACTOR, OVERESTIMATE_MARGIN_N, judge_force
 from forcepool.datasets.grasp_checks import CHECK_FORMAT_VERSION, GraspCheckBuilder
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import GraspCheckRecord
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import ConfigurationError
 
@@ -111,7 +112,7 @@ class GraspCheck:
     result: LiftResult
     judgement: GraspJudgement
     f_star_n: float
-    record: dict[str, Any] = field(default_factory=dict)
+    record: GraspCheckRecord
     check_dir: Path | None = None
 
 
@@ -182,26 +183,27 @@ def run_grasp_check(
             log.event(rig.clock.now_s(), "judgement", judgement.reason,
                       judgement=judgement.judgement.value if judgement.judgement else None)
         interrupted = interrupt.requested or result.outcome is LiftOutcome.ABORTED
-    record: dict[str, Any] = {
-        "format_version": CHECK_FORMAT_VERSION,
-        "check_id": builder.check_id,
-        "object": obj.to_dict(),
-        "protocol": params.as_record(),
-        "rig": rig_record,
-        "seed": seed,
-        "started_at": started_at,
-        "ended_at": utc_now(),
-        "commanded_force_n": force_n,
-        "hold_s": hold_s,
-        "f_star_n": reference_n,
-        "f_star_session": reference_session,
+    record = GraspCheckRecord.of(
+        f"grasp check {builder.check_id} of {obj.id!r}",
+        format_version=CHECK_FORMAT_VERSION,
+        check_id=builder.check_id,
+        object=obj.to_dict(),
+        protocol=params.as_record(),
+        rig=rig_record,
+        seed=seed,
+        started_at=started_at,
+        ended_at=utc_now(),
+        commanded_force_n=force_n,
+        hold_s=hold_s,
+        f_star_n=reference_n,
+        f_star_session=reference_session,
         **_outcome_record(result, judgement),
-        "crush_force_n": obj.crush_force_n,
-        "simulated": simulated,
-        "thresholds": {"overestimate_factor": OVERESTIMATE_FACTOR, "overestimate_margin_n": OVERESTIMATE_MARGIN_N},
-        "log": builder.log_path.name,
-        "image": builder.image_path.name if run.image is not None else None,
-    }
+        crush_force_n=obj.crush_force_n,
+        simulated=simulated,
+        thresholds={"overestimate_factor": OVERESTIMATE_FACTOR, "overestimate_margin_n": OVERESTIMATE_MARGIN_N},
+        log=builder.log_path.name,
+        image=builder.image_path.name if run.image is not None else None,
+    )
     check_dir = builder.commit(record)
     if interrupted:
         raise KeyboardInterrupt

@@ -12,16 +12,18 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 from forcepool.datasets.pool import Pool, commit_directory, new_session_id
+from forcepool.datasets.records import FORMAT_VERSION, GraspCheckRecord, record_json
 from forcepool.protocols.errors import PoolError
+from forcepool.protocols.validation import validate_model
 
 __all__ = ["CHECKS_DIR", "CHECK_FILE", "CHECK_FORMAT_VERSION", "GraspCheckBuilder", "grasp_checks"]
 
 CHECKS_DIR = "grasp_checks"
 CHECK_FILE = "check.json"
-CHECK_FORMAT_VERSION = 1
+#: The version of check.json: the pool's one format version.
+CHECK_FORMAT_VERSION = FORMAT_VERSION
 
 
 class GraspCheckBuilder:
@@ -38,23 +40,27 @@ class GraspCheckBuilder:
         self.log_path = self.staging_dir / "grasp.mcap"
         self.image_path = self.staging_dir / "pregrasp.png"
 
-    def commit(self, record: dict[str, Any]) -> Path:
+    def commit(self, record: GraspCheckRecord) -> Path:
         """Write record as check.json and move the check into place; return its directory. A check that exists is
         never overwritten (PoolError, the staging directory kept)."""
+        if record.check_id != self.check_id:
+            raise PoolError(f"grasp check {self.check_id}: the record's check_id {record.check_id!r} is not this "
+                            "check's")
         try:
-            text = json.dumps(record, indent=2, allow_nan=False, default=str)
+            text = record_json(record)
         except (TypeError, ValueError) as error:
             raise PoolError(f"grasp check {self.check_id}: the record cannot be stored as JSON: {error}") from None
         try:
-            (self.staging_dir / CHECK_FILE).write_text(text + "\n", encoding="utf-8")
+            (self.staging_dir / CHECK_FILE).write_text(text, encoding="utf-8")
             commit_directory(self.staging_dir, self.final_dir, "grasp check")
         except OSError as error:
             raise PoolError(f"grasp check {self.check_id}: cannot commit it: {error}") from None
         return self.final_dir
 
 
-def grasp_checks(pool: Pool, object_id: str | None = None) -> list[dict[str, Any]]:
-    """The recorded grasp checks (of one object, or all), oldest first, each its check.json with "dir" added."""
+def grasp_checks(pool: Pool, object_id: str | None = None) -> list[GraspCheckRecord]:
+    """The recorded grasp checks (of one object, or all), oldest first, each with its directory (``dir``). A check
+    whose check.json does not read or holds a bad value is a PoolError naming the file (and the field)."""
     root = pool.root / CHECKS_DIR
     if not root.is_dir():
         return []
@@ -67,9 +73,10 @@ def grasp_checks(pool: Pool, object_id: str | None = None) -> list[dict[str, Any
         for check_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
             path = check_dir / CHECK_FILE
             try:
-                record = json.loads(path.read_text(encoding="utf-8"))
+                stored = json.loads(path.read_text(encoding="utf-8"))
             except (OSError, ValueError) as error:
                 raise PoolError(f"{path}: cannot read the grasp check: {error}") from None
-            records.append({**record, "dir": str(check_dir)})
-    records.sort(key=lambda r: str(r.get("check_id")))
+            records.append(validate_model(GraspCheckRecord, stored, str(path), error=PoolError, noun="field")
+                           .in_dir(check_dir))
+    records.sort(key=lambda r: r.check_id)
     return records

@@ -335,7 +335,7 @@ class GraspCheckRecord(_Record):
     from, what the grasp did (outcome, forces in N, slips, times in s), the judgement, and the log and image
     (relative to the check's directory)."""
 
-    format_version: int = FORMAT_VERSION
+    format_version: Annotated[int, Field(ge=1, le=FORMAT_VERSION)]
     check_id: str
     object: dict[str, Any]
     protocol: dict[str, Any]
@@ -364,8 +364,21 @@ class GraspCheckRecord(_Record):
     crush_force_n: float | None
     simulated: bool
     thresholds: dict[str, float]
-    log: str
-    image: str | None
+    log: PathText
+    image: PathText | None
+
+    _dir: Path | None = PrivateAttr(default=None)
+
+    def in_dir(self, check_dir: Path) -> GraspCheckRecord:
+        """This record, read from check_dir."""
+        record = self.model_copy()
+        record._dir = check_dir
+        return record
+
+    @property
+    def dir(self) -> Path | None:
+        """The check's directory once read from the pool (its log and image are relative to it), else None."""
+        return self._dir
 
 
 class DescriptionItem(_Record):

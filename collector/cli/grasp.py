@@ -57,7 +57,7 @@ def grasp_exit_code(check: GraspCheck) -> int:
 
 
 def _check_json(check: GraspCheck) -> dict[str, Any]:
-    record = {k: v for k, v in check.record.items() if k not in ("object", "protocol", "rig")}
+    record = {k: v for k, v in check.record.stored().items() if k not in ("object", "protocol", "rig")}
     check_dir = check.check_dir
     return {
         **record,
@@ -128,7 +128,7 @@ def grasp_command(
     if json_output:
         print_json(_check_json(check))
     else:
-        r = check.record
+        r = check.record.stored()
         judgement = (r["judgement"] or "not judged").upper()
         out_console.print(f"{obj.id} at {force_n:g} N: [bold]{judgement}[/] ({check.judgement.reason})")
         forces = ", ".join(

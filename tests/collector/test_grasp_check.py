@@ -19,6 +19,7 @@ from forcepool.datasets import evaluation
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.grasp_checks import GraspCheckBuilder, grasp_checks
 from forcepool.datasets.pool import Pool
+from forcepool.datasets.records import GraspCheckRecord
 from forcepool.datasets.trial_log import read_trial_log
 from forcepool.protocols.errors import PoolError
 
@@ -83,20 +84,33 @@ def test_a_held_grasp_is_judged_by_the_offline_rule_and_never_insufficient() -> 
     assert below.judgement is Judgement.APPROPRIATE and "not above 5.25 N" in below.reason
 
 
+def _check_record(check_id: str) -> GraspCheckRecord:
+    """A grasp check record with every field set (the values do not matter to the builder)."""
+    return GraspCheckRecord(
+        format_version=1, check_id=check_id, object={"id": "egg"}, protocol={"version": "2"}, rig={"name": "sim"},
+        seed=0, started_at="2026-01-01T00:00:00Z", ended_at="2026-01-01T00:00:01Z", commanded_force_n=2.0,
+        hold_s=1.0, f_star_n=1.5, f_star_session=None, outcome="held", reason=None, judgement="appropriate",
+        paper_judgement="appropriate", damaged=False, judgement_reason="held", reached_force_n=2.0,
+        hold_force_n=2.0, peak_force_n=2.1, sustained_peak_force_n=2.0, lift_slip_events=0, hold_slip_events=0,
+        held_s=1.0, protocol_time_s=3.0, crush_force_n=None, simulated=True, thresholds={}, log="grasp.mcap",
+        image=None,
+    )
+
+
 def test_a_check_is_committed_whole_and_never_overwrites_one(tmp_path: Path) -> None:
     builder = GraspCheckBuilder(tmp_path, "egg")
     builder.log_path.write_bytes(b"log")
     builder.final_dir.mkdir(parents=True)
     (builder.final_dir / "check.json").write_text("{}", encoding="utf-8")
     with pytest.raises(PoolError, match="grasp check already exists; it is never overwritten"):
-        builder.commit({"check_id": builder.check_id})
+        builder.commit(_check_record(builder.check_id))
     assert (builder.final_dir / "check.json").read_text() == "{}" and builder.staging_dir.is_dir()
     (builder.final_dir / "check.json").unlink()
     builder.final_dir.rmdir()
-    assert builder.commit({"check_id": builder.check_id}) == builder.final_dir
+    assert builder.commit(_check_record(builder.check_id)) == builder.final_dir
     assert sorted(p.name for p in builder.final_dir.iterdir()) == ["check.json", "grasp.mcap"]
     assert not builder.staging_dir.exists()
-    assert [r["check_id"] for r in grasp_checks(Pool(tmp_path))] == [builder.check_id]
+    assert [r.check_id for r in grasp_checks(Pool(tmp_path))] == [builder.check_id]
 
 
 def test_the_grasp_machine_never_tightens_and_a_weak_grasp_is_not_lifted(make_plant, run) -> None:
@@ -208,14 +222,14 @@ def test_a_fragile_object_squeezed_past_its_crush_force_is_damaged(checks) -> No
 def test_every_check_is_recorded_whole_with_its_log(checks) -> None:
     pool_dir, runs = checks
     records = grasp_checks(Pool(pool_dir))
-    assert sorted(r["judgement"] for r in records) == ["appropriate", "damaged", "insufficient", "overestimate"]
+    assert sorted(r.judgement for r in records) == ["appropriate", "damaged", "insufficient", "overestimate"]
     for record in records:
-        check_dir = Path(record["dir"])
-        assert check_dir.parent.name == record["object"]["id"]
-        log = read_trial_log(check_dir / record["log"])
+        check_dir = record.dir
+        assert check_dir is not None and check_dir.parent.name == record.object["id"]
+        log = read_trial_log(check_dir / record.log)
         assert log.complete and log.metadata["trial"]["kind"] == "grasp_check"
-        assert log.pregrasp_image is not None and (check_dir / record["image"]).is_file()
-        assert [e["fields"]["judgement"] for e in log.events if e["kind"] == "judgement"] == [record["judgement"]]
+        assert log.pregrasp_image is not None and record.image is not None and (check_dir / record.image).is_file()
+        assert [e["fields"]["judgement"] for e in log.events if e["kind"] == "judgement"] == [record.judgement]
         assert not [e for e in log.events if e["kind"] == "tighten"]
     assert list((pool_dir / "grasp_checks" / ".staging").iterdir()) == []
     # The checks sit beside the sessions and change nothing there.
