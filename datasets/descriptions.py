@@ -28,8 +28,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from forcepool.datasets.csv_rows import read_csv_table
-from forcepool.datasets.pool import FORMAT_VERSION, Pool, fsync_path, new_session_id
+from forcepool.datasets.pool import Pool, fsync_path, new_session_id
+from forcepool.datasets.records import FORMAT_VERSION, DescriptionBatch, DescriptionItem, record_json
 from forcepool.protocols.errors import ConfigurationError, PoolError
+from forcepool.protocols.validation import validate_model
 
 __all__ = [
     "DESCRIPTIONS_DIR",
@@ -122,14 +124,14 @@ def add_descriptions(
     batch_id = new_session_id(stamp)
     time = stamp.isoformat(timespec="microseconds").replace("+00:00", "Z")
     entries = [DescriptionEntry(object_id, text, time, batch_id, origin) for object_id, text in cleaned]
-    document = {
-        "format_version": FORMAT_VERSION, "batch_id": batch_id, "created_at": time, "origin": origin,
-        "entries": [{"object_id": e.object_id, "text": e.text, "time": e.time} for e in entries],
-    }
+    document = DescriptionBatch(
+        format_version=FORMAT_VERSION, batch_id=batch_id, created_at=time, origin=origin,
+        entries=[DescriptionItem(object_id=e.object_id, text=e.text, time=e.time) for e in entries],
+    )
     directory = pool.root / DESCRIPTIONS_DIR
     final = directory / f"{batch_id}.json"
     tmp = directory / f".{batch_id}.{secrets.token_hex(3)}.tmp"
-    text = json.dumps(document, indent=2, ensure_ascii=False) + "\n"
+    text = record_json(document, ensure_ascii=False)
     try:
         directory.mkdir(parents=True, exist_ok=True)
         try:
@@ -160,20 +162,10 @@ def _read_batch(path: Path) -> list[DescriptionEntry]:
         raise PoolError(f"{path}: cannot read: {exc}") from None
     except ValueError as exc:
         raise PoolError(f"{path}: corrupt description file (bad JSON: {exc})") from None
-    if not isinstance(document, dict) or not isinstance(document.get("entries"), list):
-        raise PoolError(f"{path}: corrupt description file (no 'entries' list)")
-    version = document.get("format_version")
-    if not isinstance(version, int) or version < 1 or version > FORMAT_VERSION:
-        raise PoolError(f"{path}: missing or unsupported 'format_version' {version!r}")
-    batch_id = path.stem
-    origin = str(document.get("origin", ""))
-    entries = []
-    for position, entry in enumerate(document["entries"]):
-        if not (isinstance(entry, dict) and isinstance(entry.get("object_id"), str)
-                and isinstance(entry.get("text"), str) and isinstance(entry.get("time"), str)):
-            raise PoolError(f"{path}: entries[{position}] must have 'object_id', 'text' and 'time' strings")
-        entries.append(DescriptionEntry(entry["object_id"], entry["text"], entry["time"], batch_id, origin))
-    return entries
+    if not isinstance(document, dict):
+        raise PoolError(f"{path}: corrupt description file (not a JSON object)")
+    batch = validate_model(DescriptionBatch, document, str(path), error=PoolError, noun="field")
+    return [DescriptionEntry(item.object_id, item.text, item.time, path.stem, batch.origin) for item in batch.entries]
 
 
 def _all_entries(pool_root: Path) -> list[DescriptionEntry]:
