@@ -47,7 +47,7 @@ class CampaignResult:
     """The end of a campaign: its status, F* (None unless measured), the trials, and where the session lies."""
 
     object_id: str
-    status: str
+    status: SessionStatus
     f_star_n: float | None
     failure_reason: str | None
     trials: list[TrialSummary] = field(default_factory=list)

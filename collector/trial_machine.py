@@ -32,6 +32,7 @@ from forcepool.collector.machine_io import (
     ZeroTactile,
 )
 from forcepool.collector.params import ProtocolParams
+from forcepool.datasets.records import SessionStatus
 
 
 class State(str, enum.Enum):
@@ -52,7 +53,7 @@ class State(str, enum.Enum):
 class Outcome(str, enum.Enum):
     """How a trial ended. Only MEASURED gives a trial force."""
 
-    MEASURED = "measured"
+    MEASURED = SessionStatus.MEASURED.value  # the word a measured session is stored with, too
     NO_CONTACT = "no_contact"
     DROPPED = "dropped"
     NOT_LIFTED = "not_lifted"

@@ -144,7 +144,7 @@ def _check_protocols(sessions: dict[str, SessionRecord], allow_mixed: bool) -> t
     groups: dict[str, dict[str, Any]] = {}
     exact: dict[str, dict[str, Any]] = {}
     for object_id, session in sorted(sessions.items()):
-        protocol = dict(session.record["protocol"])
+        protocol = dict(session.data.protocol)
         groups.setdefault(_protocol_key(protocol), {"parameters": protocol, "objects": []})["objects"].append(
             object_id)
         exact.setdefault(json.dumps(protocol, sort_keys=True, default=str),
