@@ -607,33 +607,17 @@ def _session_record(
     where = f"the teleop session of {obj.id!r}"
     trials = [Trial.of(where, **trial, evidence=roles.get(trial["index"])) for trial in loop.trials]
     evidence = None if accepted is None else TeleopEvidence.of(
-        where,
-        held_trial=accepted.held.index if accepted.held else None,
-        failed_trial=accepted.failed.index if accepted.failed else None,
-        text=accepted.reason,
-    )
+        where, held_trial=accepted.held.index if accepted.held else None,
+        failed_trial=accepted.failed.index if accepted.failed else None, text=accepted.reason)
     return Session.of(
-        where,
-        object=obj.to_dict(),
-        protocol=params.as_record(),
-        rig=loop.rig_record,
-        seed=seed,
-        started_at=started_at,
-        ended_at=utc_now(),
-        source=SOURCE,
-        status=status,
-        f_star_n=accepted.f_star_n if accepted else None,
-        failure_reason=reason,
-        note=note,
-        trials=trials,
+        where, object=obj.to_dict(), protocol=params.as_record(), rig=loop.rig_record, seed=seed,
+        started_at=started_at, ended_at=utc_now(), source=SOURCE, status=status,
+        f_star_n=accepted.f_star_n if accepted else None, failure_reason=reason, note=note, trials=trials,
         teleop=TeleopRecord.of(
-            where,
-            evidence=evidence,
+            where, evidence=evidence,
             rule="F* accepted only after a lift at F* held without slip and a lift at F* - "
                  f"{teleop.force_step_n:g} N slipped or dropped, or F* is the {teleop.min_force_n:g} N minimum",
-            input=source.mode,
-            operator_commands=loop.operator_commands,
-            params=teleop.as_record(),
+            input=source.mode, operator_commands=loop.operator_commands, params=teleop.as_record(),
             fault=machine.fault,
         ),
     )
