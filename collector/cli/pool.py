@@ -78,20 +78,20 @@ def pool_show(
         f_star = f"{s.f_star_n:.2f} N" if s.f_star_n is not None else "none"
         if s.f_star_n is not None:
             f_star += " (verified)" if s.verified else " (not verified)"
-        protocol_n = s.record.get("f_star_protocol_n")
+        protocol_n = s.data.f_star_protocol_n
         if protocol_n is not None and protocol_n != s.f_star_n:
             f_star += f", protocol {protocol_n:.2f} N"
         _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
-        if s.record.get("failure_reason"):
-            _out.print(f"  reason: {s.record['failure_reason']}", markup=False)
+        if s.data.failure_reason:
+            _out.print(f"  reason: {s.data.failure_reason}", markup=False)
         for t in s.trials:
             force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
             log = t.log_path.relative_to(s.dir)
             _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
-        for lift in (s.record.get("verification") or {}).get("lifts", []):
-            role = f"  ({lift['evidence'].replace('_', ' ')})" if lift.get("evidence") else ""
-            _out.print(f"  verification lift {lift['index']}: {lift['outcome']} at {lift['target_force_n']:.2f} N  "
-                       f"{lift['log']}{role}", markup=False)
+        for lift in s.data.verification.lifts if s.data.verification else []:
+            role = f"  ({lift.evidence.replace('_', ' ')})" if lift.evidence else ""
+            _out.print(f"  verification lift {lift.index}: {lift.outcome} at {lift.target_force_n:.2f} N  "
+                       f"{lift.log}{role}", markup=False)
         _out.print(f"  in {s.dir}", markup=False)
     return EXIT_OK
 
