@@ -1,6 +1,6 @@
 """Grasp checks on disk: each check recorded in the pool, next to the sessions, and never overwritten::
 
-    <pool>/grasp_checks/<object_id>/<check_id>/check.json    the record (see forcepool.collector.grasp_check)
+    <pool>/grasp_checks/<object_id>/<check_id>/check.json    the record (forcepool.datasets.records.GraspCheckRecord)
                                                grasp.mcap    the log, like a trial's
                                                pregrasp.png  the pre-grasp image
 

@@ -42,6 +42,7 @@ __all__ = [
     "DescriptionItem",
     "GraspCheckRecord",
     "ImportOrigin",
+    "PoolRecord",
     "Session",
     "SessionStatus",
     "TeleopEvidence",
@@ -102,8 +103,8 @@ PathText = Annotated[str, BeforeValidator(_path_text)]
 UtcTime = Annotated[str, AfterValidator(_utc_time)]
 
 
-class _Record(FrozenModel):
-    """A pool record: written with only the keys its writer set, in declaration order."""
+class PoolRecord(FrozenModel):
+    """Base of every pool record: written with only the keys its writer set, in declaration order."""
 
     @classmethod
     def of(cls, where: str, **fields: Any) -> Self:
@@ -116,7 +117,7 @@ class _Record(FrozenModel):
         return self.model_dump(exclude_unset=True)
 
 
-class Trial(_Record):
+class Trial(PoolRecord):
     """One trial of a session (an automatic trial, or one lift of a teleop session). Forces in N, times in s.
 
     ``status`` is how the trial ended: a trial outcome (``measured``, ``dropped``, ...) or a teleop lift's status
@@ -166,7 +167,7 @@ class Trial(_Record):
         return self._resolved(self.log)
 
 
-class VerificationLift(_Record):
+class VerificationLift(PoolRecord):
     """One fixed-force lift that verifies an automatic session's label. Forces in N, times in s.
 
     ``outcome`` is the lift's outcome (held, slipped, dropped, ...); ``held`` whether the force held (None when the
@@ -189,7 +190,7 @@ class VerificationLift(_Record):
     evidence: str | None = None
 
 
-class Verification(_Record):
+class Verification(PoolRecord):
     """The verification of an automatic session's label (see forcepool.collector.verification): whether a label was
     proven (``f_star_n``, N), from the protocol's ``f_star_protocol_n``, by which lifts, and how it ended."""
 
@@ -203,7 +204,7 @@ class Verification(_Record):
     lifts: list[VerificationLift] = []
 
 
-class TeleopEvidence(_Record):
+class TeleopEvidence(PoolRecord):
     """The lifts an operator's F* was accepted on: the held lift at F*, the failed one below it (None at the
     minimum force), and the rule's words."""
 
@@ -212,7 +213,7 @@ class TeleopEvidence(_Record):
     text: str | None
 
 
-class TeleopRecord(_Record):
+class TeleopRecord(PoolRecord):
     """How a teleoperated session was run: the accepted evidence (None without an accepted F*), the acceptance rule,
     the operator's input mode and command count, the teleop parameters and a device fault, if any."""
 
@@ -224,7 +225,7 @@ class TeleopRecord(_Record):
     fault: str | None
 
 
-class ImportOrigin(_Record):
+class ImportOrigin(PoolRecord):
     """Where an imported session comes from: the published file (its absolute path and SHA-256), the line, the row's
     Object text and image, and how the catalog matched the object ("id", "name" or None)."""
 
@@ -237,7 +238,7 @@ class ImportOrigin(_Record):
     catalog_match: str | None
 
 
-class Session(_Record):
+class Session(PoolRecord):
     """A session's record: what was measured (the object's catalog snapshot), how (the protocol, the rig, the
     seed), when (ISO 8601 UTC times), by whom (``source``), how it ended (``status``), F* in N and its trials.
 
@@ -329,7 +330,7 @@ class Session(_Record):
         return None
 
 
-class GraspCheckRecord(_Record):
+class GraspCheckRecord(PoolRecord):
     """A grasp check's record (``check.json``, see forcepool.collector.grasp_check): the object, protocol and rig
     it ran on, the commanded force and hold (N, s), the F* it was judged against and the session that F* comes
     from, what the grasp did (outcome, forces in N, slips, times in s), the judgement, and the log and image
@@ -381,7 +382,7 @@ class GraspCheckRecord(_Record):
         return self._dir
 
 
-class DescriptionItem(_Record):
+class DescriptionItem(PoolRecord):
     """One description in a batch file: the object's id, the text, and the ISO 8601 UTC time it was added."""
 
     object_id: str
@@ -389,7 +390,7 @@ class DescriptionItem(_Record):
     time: str
 
 
-class DescriptionBatch(_Record):
+class DescriptionBatch(PoolRecord):
     """A description batch file: descriptions added together (by ``collect pool describe``), with the batch's id,
     creation time and origin (``"cli"``, or ``"csv:<path>"`` for a bulk file)."""
 
@@ -400,7 +401,7 @@ class DescriptionBatch(_Record):
     entries: list[DescriptionItem]
 
 
-def record_json(record: _Record, extra: dict[str, Any] | None = None, *, ensure_ascii: bool = True) -> str:
+def record_json(record: PoolRecord, extra: dict[str, Any] | None = None, *, ensure_ascii: bool = True) -> str:
     """The JSON text of a record as stored (two-space indent, a final newline), ``extra`` keys first. Raises
     TypeError or ValueError for a value JSON cannot hold."""
     return json.dumps({**(extra or {}), **record.stored()}, indent=2, allow_nan=False, ensure_ascii=ensure_ascii,
