@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import TracebackType
 from typing import Any
 
 from rich.console import Console, Group
@@ -48,9 +49,10 @@ class CampaignDisplay:
             self._live.__enter__()
         return self
 
-    def __exit__(self, *exc_info: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 traceback: TracebackType | None) -> None:
         if self._live is not None:
-            self._live.__exit__(*exc_info)
+            self._live.__exit__(exc_type, exc, traceback)
             self._live = None
 
     def trial_started(self, index: int) -> None:

@@ -7,6 +7,7 @@ missing device does not hide the state of the others.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ from typing import Callable
 
 from forcepool.drivers.hardware_rig import WallClock
 from forcepool.drivers.interfaces import Arm, Camera, Clock, Device, Gripper, TactileSensor
-from forcepool.drivers.rig_file import RigSpec, open_device_from_spec, open_rig_spec
+from forcepool.drivers.rig_file import DeviceSpec, RigSpec, open_device_from_spec, open_rig_spec
 from forcepool.protocols.errors import ConfigurationError, DeviceTimeoutError, ForcepoolError
 
 _log = logging.getLogger(__name__)
@@ -46,7 +47,7 @@ class DeviceCheck:
 def hint_for(error: BaseException) -> str | None:
     """What to try about ``error``: its own hint when it has one, else one by its kind."""
     hint = getattr(error, "hint", None)
-    if hint:
+    if isinstance(hint, str) and hint:
         return hint
     for kind, generic in _GENERIC_HINTS:
         if isinstance(error, kind):
@@ -104,6 +105,16 @@ def _join(*parts: str) -> str:
     return ", ".join(part for part in parts if part)
 
 
+def _already_open(device: Device) -> Device:
+    return device
+
+
+def _open_into(device_spec: DeviceSpec, force_limit_n: float, opened: list[Device]) -> Device:
+    """Open one device of a rig file, keeping it in ``opened`` so it is shut down after its check."""
+    opened.append(open_device_from_spec(device_spec, force_limit_n))
+    return opened[-1]
+
+
 def check_rig(spec: RigSpec, *, seed: int, force_limit_n: float) -> list[DeviceCheck]:
     """Check every device of the rig ``spec`` names; never raises for a device problem, it reports it."""
     if spec.registered is not None:
@@ -115,16 +126,13 @@ def check_rig(spec: RigSpec, *, seed: int, force_limit_n: float) -> list[DeviceC
             devices: list[tuple[str, Device]] = [
                 ("gripper", rig.gripper), ("tactile", rig.tactile), ("camera", rig.camera), ("arm", rig.arm)
             ]
-            return [_check_one(kind, lambda device=device: device, rig.clock) for kind, device in devices]
+            return [_check_one(kind, functools.partial(_already_open, device), rig.clock) for kind, device in devices]
     clock = WallClock(spec.control_period_s)
     checks = []
     for device_spec in spec.devices:
         opened: list[Device] = []
 
-        def open_it(device_spec=device_spec, opened=opened) -> Device:
-            opened.append(open_device_from_spec(device_spec, force_limit_n))
-            return opened[-1]
-
+        open_it = functools.partial(_open_into, device_spec, force_limit_n, opened)
         checks.append(_check_one(device_spec.kind, open_it, clock, backend=device_spec.backend))
         for device in opened:
             try:

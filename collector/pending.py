@@ -41,7 +41,7 @@ class PendingObject:
     failed_status: str | None
     previous_f_star_n: float | None
     attempts_since: int
-    status: str = SessionStatus.NEEDS_TELEOP
+    status: SessionStatus = SessionStatus.NEEDS_TELEOP
 
     @property
     def next_step(self) -> str:

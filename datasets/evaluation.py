@@ -253,7 +253,7 @@ def _word_features(text: str) -> list[str]:
 
 
 def _char_features(text: str) -> list[str]:
-    out = []
+    out: list[str] = []
     for word in _WORD_RE.findall(text.lower()):
         padded = f" {word} "
         for n in (3, 4, 5):
@@ -329,7 +329,8 @@ def _nearest_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np
     count = min(k, len(pool))
     # Stable sort of the negated similarity: ties go to the experience that comes first (by id).
     nearest = np.argsort(-similarity, axis=1, kind="stable")[:, :count]
-    return forces[nearest].mean(axis=1)
+    means: np.ndarray = forces[nearest].mean(axis=1)
+    return means
 
 
 def _random_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -352,7 +353,8 @@ def _mass_regression_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int,
         return np.full(len(queries), mean)
     design = np.column_stack([mass_g[known], np.ones(int(known.sum()))])
     (slope, intercept), *_ = np.linalg.lstsq(design, forces[known], rcond=None)
-    return np.maximum(slope * query_mass_g + intercept, 0.0)  # a force below zero means nothing
+    predicted: np.ndarray = np.maximum(slope * query_mass_g + intercept, 0.0)  # a force below zero means nothing
+    return predicted
 
 
 #: The built-in baselines by name (see the module docstring).

@@ -317,7 +317,7 @@ def export_pool(
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp.mkdir()
         keys = _write_format(tmp, layout, rows, summary)
-        if splits is not None:
+        if splits is not None and folds is not None:
             _write_folds(tmp, splits, keys, layout, folds, seed, summary)
         manifest = _manifest(tmp, fmt, pool, protocols, rows, folds, seed, summary)
         (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")

@@ -151,4 +151,7 @@ def export_format(name: str) -> ExportFormat:
         cls = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError) as error:
         raise ConfigurationError(f"export format {name!r} ({formats[name]}) cannot be loaded: {error}") from error
-    return cls()
+    made = cls()
+    if not isinstance(made, ExportFormat):
+        raise ConfigurationError(f"export format {name!r} ({formats[name]}) is not an ExportFormat")
+    return made

@@ -154,10 +154,10 @@ def _draw_forces(axes: Any, log: TrialLog) -> None:
     for event in slips:
         axes.axvline(float(event["t_s"]), color="tab:red", linewidth=0.8, alpha=0.7)
     if tightenings:
-        t_s = [float(e["t_s"]) for e in tightenings]
+        tightening_t_s = [float(e["t_s"]) for e in tightenings]
         forces = [float(tactile["grasp_force_n"].iloc[min(int(tactile["t_s"].searchsorted(t)), len(tactile) - 1)])
-                  for t in t_s]
-        axes.scatter(t_s, forces, marker="v", color="tab:green", s=30, zorder=4)
+                  for t in tightening_t_s]
+        axes.scatter(tightening_t_s, forces, marker="v", color="tab:green", s=30, zorder=4)
     for t_s, force_n in outcome_forces:
         if isinstance(force_n, (int, float)):
             axes.scatter([t_s], [force_n], marker="*", color="gold", edgecolor="black", s=120, zorder=5)

@@ -103,7 +103,7 @@ _JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                        "fields": {"type": "object"}},
         "required": ["t_s", "kind", "text", "state_from", "state_to", "fields"]}),
 }
-_PROTOBUF_TOPICS: dict[str, type] = {"/camera/pregrasp": CompressedImage, "/log": Log}
+_PROTOBUF_TOPICS: dict[str, type[CompressedImage] | type[Log]] = {"/camera/pregrasp": CompressedImage, "/log": Log}
 #: Every topic of a trial log, with its schema name.
 TOPICS: dict[str, str] = {**{t: s for t, (s, _) in _JSON_SCHEMAS.items()},
                           **{t: c.DESCRIPTOR.full_name for t, c in _PROTOBUF_TOPICS.items()}}

@@ -71,11 +71,12 @@ class LazyGroup(TyperGroup):
         module_name, _, attribute = entry.target.partition(":")
         target = getattr(importlib.import_module(module_name), attribute)
         if isinstance(target, typer.Typer):  # a command group, even with a single subcommand
-            command = typer.main.get_group(target)
-        else:
-            single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-            single.command(cmd_name)(target)
-            command = typer.main.get_command(single)
+            group = typer.main.get_group(target)
+            group.name = cmd_name
+            return group
+        single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+        single.command(cmd_name)(target)
+        command = typer.main.get_command(single)
         command.name = cmd_name
         return command
 

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any, Optional
 import typer
 from rich.table import Table
 
-from forcepool.collector.cli.support import EXIT_OK, exits_cleanly, out_console
+from forcepool.collector.cli.exit_codes import EXIT_OK
+from forcepool.collector.cli.support import exits_cleanly, out_console
 from forcepool.protocols.errors import ConfigurationError
 
 if TYPE_CHECKING:

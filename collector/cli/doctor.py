@@ -8,8 +8,9 @@ from typing import Optional
 import typer
 from rich.table import Table
 
+from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_OK
 from forcepool.collector.cli.options import JsonOption, RigOption, print_json, resolve_force_limit_n
-from forcepool.collector.cli.support import EXIT_DEVICE_FAULT, EXIT_OK, exits_cleanly, out_console
+from forcepool.collector.cli.support import exits_cleanly, out_console
 from forcepool.collector.doctor import check_rig
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.drivers.rig_file import resolve_rig_spec

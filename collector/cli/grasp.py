@@ -11,6 +11,7 @@ from typing import Any, Optional
 
 import typer
 
+from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT
 from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
@@ -24,7 +25,7 @@ from forcepool.collector.cli.options import (
     protocol_params,
     reflow,
 )
-from forcepool.collector.cli.support import EXIT_DEVICE_FAULT, err_console, exits_cleanly, out_console
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.display import CampaignDisplay
 from forcepool.collector.fixed_force_lift import LiftOutcome
 from forcepool.collector.grasp_check import GraspCheck, Judgement, reference_f_star, run_grasp_check

@@ -8,8 +8,9 @@ from typing import Optional
 import typer
 from rich.table import Table
 
+from forcepool.collector.cli.exit_codes import EXIT_OK
 from forcepool.collector.cli.options import CatalogOption, JsonOption, print_json
-from forcepool.collector.cli.support import EXIT_OK, exits_cleanly, out_console
+from forcepool.collector.cli.support import exits_cleanly, out_console
 from forcepool.datasets.catalog import load_catalog
 
 objects_app = typer.Typer(help="The object catalog.", no_args_is_help=True)

@@ -9,9 +9,10 @@ from typing import Any
 import typer
 from rich.table import Table
 
+from forcepool.collector.cli.exit_codes import EXIT_OK
 from forcepool.collector.cli.options import JsonOption, PoolOption, print_json
 from forcepool.collector.cli.pool_data import check_command, describe_command, import_command
-from forcepool.collector.cli.support import EXIT_OK, err_console, exits_cleanly, out_console
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.cli.teleop import pending_command
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import load_pool_table

@@ -11,7 +11,8 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from forcepool.collector.cli.support import EXIT_OK, EXIT_POOL_ERROR, err_console, exits_cleanly, out_console
+from forcepool.collector.cli.exit_codes import EXIT_OK, EXIT_POOL_ERROR
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.descriptions import describe, describe_from_csv, description_history
 from forcepool.datasets.export import FORMATS, export_pool

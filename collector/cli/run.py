@@ -9,6 +9,7 @@ from typing import Any, Optional
 import typer
 
 from forcepool.collector.campaign import CampaignInterrupted, CampaignResult, run_campaign
+from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_NEEDS_TELEOP, EXIT_OK
 from forcepool.collector.cli.options import (
     CatalogOption,
     JsonOption,
@@ -18,14 +19,7 @@ from forcepool.collector.cli.options import (
     print_json,
     protocol_params,
 )
-from forcepool.collector.cli.support import (
-    EXIT_DEVICE_FAULT,
-    EXIT_NEEDS_TELEOP,
-    EXIT_OK,
-    err_console,
-    exits_cleanly,
-    out_console,
-)
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.display import CampaignDisplay, summary_table
 from forcepool.datasets.pool import Pool
