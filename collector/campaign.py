@@ -129,19 +129,25 @@ def run_campaign(
     on_trial_start: Callable[[int], None] | None = None,
     on_trial_end: TrialCallback | None = None,
     on_verification_lift: LiftCallback | None = None,
+    log_worker: LogWorker | None = None,
+    interrupt: OperatorInterrupt | None = None,
 ) -> CampaignResult:
     """Measure one object: run params.trials trials (stopping at the first that fails), verify the label with
     fixed-force lifts (unless params.verify is off), and record the session.
 
     on_verification_lift(index, target_force_n) is called as each verification lift starts. The session is
     committed to the pool however the campaign ends, an interrupt included; a KeyboardInterrupt is re-raised after
-    the session is safely written.
+    the session is safely written. A run of many objects passes its own ``log_worker`` (one process for all their
+    logs) and ``interrupt`` (already installed, so a stop asked between two objects is seen by the next); by default
+    the campaign starts and stops its own.
     """
     result = CampaignResult(obj.id, SessionStatus.NEEDS_TELEOP, None, None)
     started_at = utc_now()
     interrupted = False
     log_lost: PoolError | None = None
-    with pool.begin_session(obj.id) as session, LogWorker() as log_worker, OperatorInterrupt() as interrupt:
+    with pool.begin_session(obj.id) as session, \
+            (contextlib.nullcontext(log_worker) if log_worker else LogWorker()) as log_worker, \
+            (contextlib.nullcontext(interrupt) if interrupt else OperatorInterrupt()) as interrupt:
         trials = _TrialRecorder(rig, obj, params, seed, session, log_worker, interrupt, on_step)
         try:
             for index in range(1, params.trials + 1):

@@ -274,8 +274,15 @@ def load_catalog(extra_files: Sequence[Path] = ()) -> Catalog:
     Raises ConfigurationError naming the file, the object (id or index) and the field for any bad entry, and
     for a file that cannot be read.
     """
-    catalog = parse_catalog_text(builtin_catalog_text(), source=f"built-in {BUILTIN_NAME}")
-    for path in extra_files:
+    return parse_catalog_text(builtin_catalog_text(), source=f"built-in {BUILTIN_NAME}").merged(
+        load_catalog_files(extra_files))
+
+
+def load_catalog_files(files: Sequence[Path]) -> Catalog:
+    """The objects of user catalog files alone (no built-in ones), in order; a later object replaces one with the
+    same id. Errors as :func:`load_catalog`."""
+    catalog = Catalog()
+    for path in files:
         path = Path(path)
         try:
             text = path.read_text(encoding="utf-8")

@@ -1,18 +1,28 @@
-"""``collect run``: measure one object's F* on a rig and add the session to the pool."""
+"""``collect run``: measure the F* of one object, several, or a whole catalog on a rig, one session each."""
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
-from typing import Any, Optional
+from typing import Optional
 
 import typer
 
-from forcepool.collector.campaign import CampaignInterrupted, CampaignResult, run_campaign
-from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_NEEDS_TELEOP, EXIT_OK
+from forcepool.collector.campaign import CampaignInterrupted, run_campaign
+from forcepool.collector.catalog_campaign import (
+    CatalogRunSetup,
+    ObjectOutcome,
+    already_measured,
+    campaign_json,
+    check_parallel_rig,
+    measure_here,
+    skipped_outcome,
+)
+from forcepool.collector.catalog_display import CatalogProgress, catalog_summary_table
+from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_INTERRUPTED, EXIT_NEEDS_TELEOP, EXIT_OK
 from forcepool.collector.cli.options import (
     CatalogOption,
-    JsonOption,
     PoolOption,
     RigOption,
     lookup_object,
@@ -22,55 +32,45 @@ from forcepool.collector.cli.options import (
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.display import CampaignDisplay, summary_table
+from forcepool.datasets.catalog import CatalogObject, load_catalog, load_catalog_files
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
+from forcepool.protocols.errors import ConfigurationError
 
 _err = err_console
 _out = out_console
 
 
-def _campaign_json(result: CampaignResult) -> dict[str, Any]:
-    session = result.session_dir
-    verification = result.verification
-    return {
-        "object": result.object_id,
-        "status": result.status,
-        "f_star_n": result.f_star_n,
-        "verified": result.verified,
-        "f_star_protocol_n": result.f_star_protocol_n,
-        "trial_forces_n": result.trial_forces_n,
-        "failure_reason": result.failure_reason,
-        "session": str(session) if session else None,
-        "trials": [
-            {
-                "index": t.index,
-                "status": t.status,
-                "force_n": t.force_n,
-                "slip_events": t.slip_events,
-                "tightenings": t.tightenings,
-                "protocol_time_s": t.protocol_time_s,
-                "wall_time_s": t.wall_time_s,
-                "reason": t.reason,
-                "log": str(session / t.log) if session else t.log,
-                "image": str(session / t.image) if session and t.image else None,
-            }
-            for t in result.trials
-        ],
-        "verification": None if verification is None else {
-            **verification.as_record(),
-            "lifts": [
-                {**dataclasses.asdict(lift), "log": str(session / lift.log) if session else lift.log}
-                for lift in verification.lifts
-            ],
-        },
-    }
+def _objects_to_measure(catalog: Optional[list[Path]], object_ids: list[str], measure_all: bool) -> list[CatalogObject]:
+    """The catalog objects a run measures: those --object names (each once, in order), or with --all every object
+    of the --catalog files, or of the built-in catalog when none is given."""
+    if measure_all:
+        if object_ids:
+            raise ConfigurationError("give --object or --all, not both")
+        return list(load_catalog_files(catalog) if catalog else load_catalog())
+    if not object_ids:
+        raise ConfigurationError("name the objects to measure with --object ID (repeatable), or give --all")
+    return [lookup_object(catalog, object_id) for object_id in dict.fromkeys(object_ids)]
 
 
 @exits_cleanly
 def run(
-    object_id: str = typer.Option(..., "--object", help="The catalog id of the object to measure, e.g. mustard."),
+    object_ids: Optional[list[str]] = typer.Option(
+        None, "--object", metavar="ID",
+        help="The catalog id of an object to measure, e.g. mustard; repeat it for more objects.",
+    ),
+    measure_all: bool = typer.Option(False, "--all", help="Measure every object of the --catalog files, or of the "
+                                     "built-in catalog when none is given."),
+    jobs: Optional[int] = typer.Option(
+        None, "--jobs", min=1, help="How many objects to measure at once, each in a job process of its own "
+        "(default: the number of cores; a rig of real devices measures one at a time).",
+    ),
+    skip_measured: bool = typer.Option(
+        False, "--skip-measured", help="Leave out the objects that already have an F* measured with the same "
+        "protocol, so that a stopped run resumes where it stopped.",
+    ),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Trials per object (default 3)."),
     protocol: Optional[Path] = typer.Option(
         None, "--protocol", help="A TOML file of protocol parameters (start_force_n, lift_speed_mm_s, ...)."
@@ -89,32 +89,58 @@ def run(
         help="Verify the label with fixed-force lifts (the default, or the protocol file's verify), or keep the "
         "paper's rounded median alone.",
     ),
-    json_output: bool = JsonOption,
+    json_output: bool = typer.Option(
+        False, "--json", help="Print JSON on stdout and nothing else there: one object for one --object, an array "
+        "of them for several objects or --all.",
+    ),
 ) -> int:
-    """Measure one object's minimum grasp force F* and add the session to the pool.
+    """Measure the minimum grasp force F* of one object, several, or a whole catalog, and add the sessions to the
+    pool.
 
-    Runs the protocol's trials (default 3) and takes the median trial force rounded up to 0.25 N (the paper's
-    label, kept as f_star_protocol_n). Then it verifies the label with fixed-force lifts: it lifts one 0.25 N level
-    lower while that holds, and confirms the label itself holds (stepping up if it does not), so that F* is the
-    smallest level that held with the level below it slipping; each lift's log is kept as evidence. The session
-    (trial and verification logs, pre-grasp images, forces) goes into the pool. An object whose trials do not all
-    succeed, or whose label cannot be verified, is recorded as needing teleoperation, with the reason, and gets no
-    F*; one where a device failed is recorded as a device fault (check the rig, then measure it again).
+    For each object it runs the protocol's trials (default 3) and takes the median trial force rounded up to 0.25 N
+    (the paper's label, kept as f_star_protocol_n). Then it verifies the label with fixed-force lifts: it lifts one
+    0.25 N level lower while that holds, and confirms the label itself holds (stepping up if it does not), so that
+    F* is the smallest level that held with the level below it slipping; each lift's log is kept as evidence. The
+    session (trial and verification logs, pre-grasp images, forces) goes into the pool. An object whose trials do
+    not all succeed, or whose label cannot be verified, is recorded as needing teleoperation, with the reason, and
+    gets no F*; one where a device failed is recorded as a device fault (check the rig, then measure it again).
+
+    With several objects (--object more than once, or --all), --jobs objects are measured at once on the
+    simulation, each exactly as it would be alone (same seed, same F*); one progress display covers the run and a
+    table sums it up. Ctrl-C stops every object in order and keeps what was measured; --skip-measured then resumes.
+    The exit code is the worst of the objects'.
     """
-    obj = lookup_object(catalog, object_id)
+    objects = _objects_to_measure(catalog, list(object_ids or []), measure_all)
     rig_spec = resolve_rig_spec(rig)
     params = protocol_params(protocol, rig_spec, force_limit_n)
     if trials is not None:
         params = params.with_overrides(trials=trials)
     if verify is not None:
         params = params.with_overrides(verify=verify)
-    experience_pool = Pool(pool)
+    setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed)
+    if measure_all or len(objects) > 1:
+        return _run_many(setup, objects, jobs, skip_measured, json_output)
+    return _run_one(setup, objects[0], catalog, protocol, skip_measured, json_output)
+
+
+def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[Path]], protocol: Optional[Path],
+             skip_measured: bool, json_output: bool) -> int:
+    """One object, as `collect run --object` always measured it: its live panel, its trial table, the teleop offer."""
+    rig_spec, params, seed = resolve_rig_spec(setup.rig), setup.params, setup.seed
+    experience_pool = Pool(setup.pool_root)
+    done_in = already_measured(experience_pool, obj.id, params) if skip_measured else None
+    if done_in is not None:
+        if json_output:
+            print_json(skipped_outcome(obj.id, done_in).report)
+        else:
+            _err.print(f"{obj.id}: skipped, already measured with this protocol (session {done_in})", markup=False)
+        return EXIT_OK
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
         if json_output:
             try:
                 result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
             except CampaignInterrupted as interrupted:  # stdout still gets the JSON of what was recorded
-                print_json(_campaign_json(interrupted.result))
+                print_json(campaign_json(interrupted.result))
                 raise
         else:
             _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig_spec.name!r}")
@@ -125,7 +151,7 @@ def run(
                     on_verification_lift=display.lift_started,
                 )
     if json_output:
-        print_json(_campaign_json(result))
+        print_json(campaign_json(result))
     else:
         _out.print(summary_table(result))
         _out.print(f"session: {result.session_dir}")
@@ -140,6 +166,58 @@ def run(
         _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}", markup=False)
     if not json_output:  # in a terminal, offer to measure it by hand there and then
         return offer_teleop(
-            _err, obj.id, rig, pool, seed=seed, force_limit_n=params.force_limit_n, catalog=catalog, protocol=protocol
+            _err, obj.id, setup.rig, setup.pool_root, seed=seed, force_limit_n=params.force_limit_n, catalog=catalog,
+            protocol=protocol,
         )
     return EXIT_NEEDS_TELEOP
+
+
+def _run_many(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], skip_measured: bool,
+              json_output: bool) -> int:
+    """Several objects: in job processes (or here, with one job), one progress display, a summary table."""
+    jobs = min(jobs if jobs is not None else _default_jobs(setup.rig), len(objects))
+    check_parallel_rig(setup.rig, jobs)
+    _err.print(f"measuring {len(objects)} objects on rig {setup.rig!r} with {jobs} job{'s' if jobs > 1 else ''}",
+               markup=False, highlight=False)
+    with CatalogProgress(_err, len(objects), jobs) as progress:
+        if jobs > 1:
+            from forcepool.collector.campaign_jobs import measure_in_jobs
+
+            parallel = dataclasses.replace(setup, parallel=True)
+            result = measure_in_jobs(parallel, objects, jobs, skip_measured=skip_measured,
+                                     on_outcome=progress.object_ended)
+        else:
+            result = measure_here(setup, objects, skip_measured=skip_measured, on_outcome=progress.object_ended)
+    ended = {outcome.object_id for outcome in result.outcomes}
+    not_started = [obj.id for obj in objects if obj.id not in ended]
+    if json_output:
+        print_json([outcome.report for outcome in result.outcomes])
+    else:
+        _out.print(catalog_summary_table(result.outcomes, not_started))
+        _report_follow_ups(result.outcomes)
+    if result.stopped:
+        _err.print(f"stopped: {len(not_started)} object{'' if len(not_started) == 1 else 's'} not started; "
+                   "run again with --skip-measured to go on")
+        return EXIT_INTERRUPTED
+    return _worst_exit_code(result.outcomes)
+
+
+def _default_jobs(rig: str) -> int:
+    """The number of cores for a registered (simulated) rig; one for a rig of real devices."""
+    return (os.cpu_count() or 1) if resolve_rig_spec(rig).registered is not None else 1
+
+
+def _worst_exit_code(outcomes: list[ObjectOutcome]) -> int:
+    """The worst of the objects' exit codes: the codes rise with how bad an ending is (0 measured ... 5 pool)."""
+    return max((outcome.exit_code for outcome in outcomes), default=EXIT_OK)
+
+
+def _report_follow_ups(outcomes: list[ObjectOutcome]) -> None:
+    teleop = [o.object_id for o in outcomes if o.status == SessionStatus.NEEDS_TELEOP]
+    faults = [o.object_id for o in outcomes if o.status == SessionStatus.DEVICE_FAULT]
+    if teleop:
+        _err.print(f"{len(teleop)} need teleoperation ({', '.join(teleop)}): collect pool pending lists them, "
+                   "collect teleop --object ID measures one by hand", markup=False)
+    if faults:
+        _err.print(f"a device failed on {', '.join(faults)}: check the rig with collect doctor, then measure them "
+                   "again", markup=False)
