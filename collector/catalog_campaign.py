@@ -167,6 +167,14 @@ def skipped_outcome(object_id: str, session_dir: Path) -> ObjectOutcome:
     return ObjectOutcome(object_id, SKIPPED, exit_code_for(SKIPPED), None, report)
 
 
+def session_outcome(pool: Pool, object_id: str, session_id: str) -> ObjectOutcome:
+    """The outcome of an object read back from its committed session (a job that died after committing it)."""
+    [session] = [s for s in pool.sessions(object_id) if s.session_id == session_id]
+    report = {"object": object_id, "status": session.status.value, "f_star_n": session.f_star_n,
+              "session": str(session.dir)}
+    return ObjectOutcome(object_id, session.status.value, exit_code_for(session.status), session.f_star_n, report)
+
+
 def measure_object(setup: CatalogRunSetup, obj: CatalogObject, log_worker: LogWorker, interrupt: OperatorInterrupt,
                    on_trial_end: TrialEndCallback | None = None) -> ObjectOutcome:
     """Measure one object of a run on a rig opened for it; an error of its own is its outcome, not raised.

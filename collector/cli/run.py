@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import enum
 import os
 from pathlib import Path
 from typing import Optional
@@ -11,6 +12,7 @@ import typer
 
 from forcepool.collector.campaign import CampaignInterrupted, run_campaign
 from forcepool.collector.catalog_campaign import (
+    CatalogRunResult,
     CatalogRunSetup,
     ObjectOutcome,
     already_measured,
@@ -43,6 +45,20 @@ _err = err_console
 _out = out_console
 
 
+class Executor(str, enum.Enum):
+    """Where the jobs of a run of several objects run."""
+
+    LOCAL = "local"
+    RAY = "ray"
+
+
+@dataclasses.dataclass(frozen=True)
+class _JobOptions:
+    executor: Executor
+    ray_address: Optional[str]
+    skip_measured: bool
+
+
 def _objects_to_measure(catalog: Optional[list[Path]], object_ids: list[str], measure_all: bool) -> list[CatalogObject]:
     """The catalog objects a run measures: those --object names (each once, in order), or with --all every object
     of the --catalog files, or of the built-in catalog when none is given."""
@@ -66,6 +82,14 @@ def run(
     jobs: Optional[int] = typer.Option(
         None, "--jobs", min=1, help="How many objects to measure at once, each in a job process of its own "
         "(default: the number of cores; a rig of real devices measures one at a time).",
+    ),
+    executor: Executor = typer.Option(
+        Executor.LOCAL, "--executor", help="Where the jobs of several objects run: local processes, or a Ray cluster "
+        "(pip install 'forcepool[ray]'; the pool must be on a file system every node sees).",
+    ),
+    ray_address: Optional[str] = typer.Option(
+        None, "--ray-address", envvar="RAY_ADDRESS", show_envvar=True,
+        help="The Ray cluster to connect to (default: a local Ray instance).",
     ),
     skip_measured: bool = typer.Option(
         False, "--skip-measured", help="Leave out the objects that already have an F* measured with the same "
@@ -119,7 +143,7 @@ def run(
         params = params.with_overrides(verify=verify)
     setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed)
     if measure_all or len(objects) > 1:
-        return _run_many(setup, objects, jobs, skip_measured, json_output)
+        return _run_many(setup, objects, jobs, _JobOptions(executor, ray_address, skip_measured), json_output)
     return _run_one(setup, objects[0], catalog, protocol, skip_measured, json_output)
 
 
@@ -172,22 +196,36 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[
     return EXIT_NEEDS_TELEOP
 
 
-def _run_many(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], skip_measured: bool,
-              json_output: bool) -> int:
-    """Several objects: in job processes (or here, with one job), one progress display, a summary table."""
+def _measure(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], options: _JobOptions,
+             progress: CatalogProgress) -> CatalogRunResult:
+    """Run the objects on the chosen executor (Ray and the job processes are imported only when used)."""
+    skip, on_outcome = options.skip_measured, progress.object_ended
+    if options.executor is Executor.RAY:
+        from forcepool.collector.campaign_ray import measure_with_ray
+
+        return measure_with_ray(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
+                                address=options.ray_address, on_outcome=on_outcome)
     jobs = min(jobs if jobs is not None else _default_jobs(setup.rig), len(objects))
     check_parallel_rig(setup.rig, jobs)
-    _err.print(f"measuring {len(objects)} objects on rig {setup.rig!r} with {jobs} job{'s' if jobs > 1 else ''}",
-               markup=False, highlight=False)
-    with CatalogProgress(_err, len(objects), jobs) as progress:
-        if jobs > 1:
-            from forcepool.collector.campaign_jobs import measure_in_jobs
+    if jobs > 1:
+        from forcepool.collector.campaign_jobs import measure_in_jobs
 
-            parallel = dataclasses.replace(setup, parallel=True)
-            result = measure_in_jobs(parallel, objects, jobs, skip_measured=skip_measured,
-                                     on_outcome=progress.object_ended)
-        else:
-            result = measure_here(setup, objects, skip_measured=skip_measured, on_outcome=progress.object_ended)
+        return measure_in_jobs(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
+                               on_outcome=on_outcome)
+    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome)
+
+
+def _run_many(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], options: _JobOptions,
+              json_output: bool) -> int:
+    """Several objects: on the executor's jobs, one progress display, a summary table."""
+    if options.executor is Executor.RAY:
+        check_parallel_rig(setup.rig, 2)
+    shown_jobs = jobs or (os.cpu_count() or 1)
+    _err.print(f"measuring {len(objects)} objects on rig {setup.rig!r} ({options.executor.value} executor, "
+               f"{'' if jobs or options.executor is Executor.LOCAL else 'up to '}{shown_jobs} jobs)",
+               markup=False, highlight=False)
+    with CatalogProgress(_err, len(objects), shown_jobs) as progress:
+        result = _measure(setup, objects, jobs, options, progress)
     ended = {outcome.object_id for outcome in result.outcomes}
     not_started = [obj.id for obj in objects if obj.id not in ended]
     if json_output:
