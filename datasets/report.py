@@ -66,6 +66,9 @@ OBJECT_COLUMNS = ["id", "name", "category", "mass_g", "f_star_n", "f_star_verifi
                   "trial_spread_n", "apparent_mu", "source", "n_sessions"]
 FIGURE_NAMES = ("f_star_vs_mass", "f_star_per_category", "trial_force_spread")
 _DPI = 120
+#: The trial-spread figure has a row per object; past this many it shows the objects with the widest spread (a
+#: figure a row per object grows without bound: 26,000 px tall at 1,000 objects), and objects.csv has them all.
+SPREAD_FIGURE_MAX_OBJECTS = 60
 
 
 def _category_of(value: Any) -> str:
@@ -258,9 +261,20 @@ def _plot_f_star_per_category(objects: pd.DataFrame, colours: dict[str, Any], pa
     return _save(figure, path)
 
 
+def spread_figure_objects(objects: pd.DataFrame) -> pd.DataFrame:
+    """The rows of the object table the trial-spread figure shows: all of them, or past
+    SPREAD_FIGURE_MAX_OBJECTS those with the widest trial spread, still in the table's (category) order."""
+    if len(objects) <= SPREAD_FIGURE_MAX_OBJECTS:
+        return objects
+    widest = objects["trial_spread_n"].fillna(-1.0).sort_values(ascending=False, kind="stable")
+    return objects.loc[sorted(widest.index[:SPREAD_FIGURE_MAX_OBJECTS])]
+
+
 def _plot_trial_spread(objects: pd.DataFrame, pool_table: pd.DataFrame, colours: dict[str, Any],
                        path: Path) -> Path:
     trial_forces = dict(zip(pool_table["id"], pool_table["trial_forces_n"], strict=True))
+    total = len(objects)
+    objects = spread_figure_objects(objects)
     count = len(objects)
     figure = _new_figure(7.5, max(2.5, 0.6 + 0.22 * count))
     axes = figure.add_subplot()
@@ -285,7 +299,8 @@ def _plot_trial_spread(objects: pd.DataFrame, pool_table: pd.DataFrame, colours:
     axes.set_ylim(-0.7, max(count, 1) - 0.3)
     axes.invert_yaxis()
     axes.set_xlabel("grasp force (N): trials (dots), their range (bar), F* (black tick)")
-    axes.set_title("Spread of the trial forces per object")
+    axes.set_title("Spread of the trial forces per object" if count == total else
+                   f"Spread of the trial forces: the {count} objects of {total} with the widest spread")
     axes.grid(True, axis="x", alpha=0.25)
     return _save(figure, path)
 
