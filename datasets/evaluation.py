@@ -24,7 +24,7 @@ Baselines (:data:`BASELINES`):
 
 - ``median``: the median F* of the fold's pool, whatever the query.
 - ``exp-force-avg``: the mean F* of the k experiences most similar to the query by cosine similarity of a TF-IDF
-  embedding of name and description (word 1-2-grams and character 3-5-grams, computed in numpy: offline, nothing
+  embedding of name and description (word 1-2-grams and character 3-5-grams, computed with scipy: offline, nothing
   to download). This is Exp-Force's retrieval step without the vision-language model.
 - ``random-exp``: the mean F* of k experiences drawn at random from the fold's pool.
 - ``mass-regression``: a least-squares line F* = a mass_g + b fitted on the fold's pool, for rigs that weigh objects.
@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy import sparse
 
 from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.datasets.export import kfold_splits
@@ -243,6 +244,10 @@ def _folds(ids: Sequence[str], folds: int, seed: int) -> list[dict[str, list[str
     return kfold_splits(ids, folds, seed)
 
 
+#: Queries scored at once by the kNN baselines: bounds the dense similarity block (chunk x pool floats).
+_QUERY_CHUNK = 256
+
+
 # -- the text embedding -------------------------------------------------------------------------------------------
 _WORD_RE = re.compile(r"[a-z0-9]+")
 
@@ -289,18 +294,35 @@ class TfidfEmbedder:
 
     def embed(self, texts: Sequence[str]) -> np.ndarray:
         """The (len(texts), dim) matrix of unit-length embeddings (a row of zeros for a text with no known term)."""
+        dense: np.ndarray = self.embed_sparse(texts).toarray()
+        return dense
+
+    def embed_sparse(self, texts: Sequence[str]) -> sparse.csr_array:
+        """:meth:`embed` as a sparse matrix: a text has a few dozen terms of a vocabulary that grows with the pool,
+        so the dense matrix of a 10,000-object pool would take gigabytes."""
         blocks = []
         for analyze, vocabulary, idf in zip(self._ANALYZERS, self.vocabularies, self.idfs, strict=True):
-            counts = np.zeros((len(texts), len(vocabulary)))
+            rows: list[int] = []
+            columns: list[int] = []
+            counts: list[int] = []
             for row, text in enumerate(texts):
+                text_counts: dict[int, int] = {}
                 for term in analyze(text):
                     column = vocabulary.get(term)
                     if column is not None:
-                        counts[row, column] += 1
-            weights = np.where(counts > 0, 1.0 + np.log(np.maximum(counts, 1.0)), 0.0) * idf
-            norms = np.linalg.norm(weights, axis=1, keepdims=True)
-            blocks.append(np.divide(weights, norms, out=np.zeros_like(weights), where=norms > 0))
-        return np.hstack(blocks) / math.sqrt(len(blocks))
+                        text_counts[column] = text_counts.get(column, 0) + 1
+                rows += [row] * len(text_counts)
+                columns += text_counts.keys()
+                counts += text_counts.values()
+            column_index = np.asarray(columns, dtype=np.int64)
+            weights = (1.0 + np.log(np.asarray(counts, dtype=float))) * idf[column_index]
+            block = sparse.csr_array((weights, (np.asarray(rows, dtype=np.int64), column_index)),
+                                     shape=(len(texts), len(vocabulary)))
+            norms = np.sqrt(np.asarray(block.multiply(block).sum(axis=1)).ravel())
+            scale = np.divide(1.0, norms, out=np.zeros_like(norms), where=norms > 0)
+            blocks.append(sparse.diags_array(scale) @ block)
+        stacked: sparse.csr_array = sparse.hstack(blocks, format="csr") / math.sqrt(len(blocks))
+        return stacked
 
 
 def _object_text(row: object) -> str:
@@ -324,12 +346,16 @@ def _nearest_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np
     pool_texts = [_object_text(row) for row in pool.itertuples(index=False)]
     query_texts = [_object_text(row) for row in queries.itertuples(index=False)]
     embedder = TfidfEmbedder(pool_texts)
-    similarity = embedder.embed(query_texts) @ embedder.embed(pool_texts).T
+    experiences = embedder.embed_sparse(pool_texts).T.tocsc()
+    queries_embedded = embedder.embed_sparse(query_texts)
     forces = pool["f_star_n"].to_numpy(dtype=float)
     count = min(k, len(pool))
-    # Stable sort of the negated similarity: ties go to the experience that comes first (by id).
-    nearest = np.argsort(-similarity, axis=1, kind="stable")[:, :count]
-    means: np.ndarray = forces[nearest].mean(axis=1)
+    means = np.empty(len(queries))
+    for start in range(0, len(queries), _QUERY_CHUNK):  # a chunk of the similarity matrix at a time
+        similarity = (queries_embedded[start:start + _QUERY_CHUNK] @ experiences).toarray()
+        # Stable sort of the negated similarity: ties go to the experience that comes first (by id).
+        nearest = np.argsort(-similarity, axis=1, kind="stable")[:, :count]
+        means[start:start + _QUERY_CHUNK] = forces[nearest].mean(axis=1)
     return means
 
 
