@@ -32,6 +32,10 @@ def _plain(value: Any) -> Any:
     return value
 
 
+#: Past this many rows `pool list` prints plain columns even on a terminal: rich lays out about 2,000 rows a second.
+RICH_TABLE_MAX_ROWS = 200
+
+
 @pool_app.command("list")
 @exits_cleanly
 def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
@@ -48,16 +52,27 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
         print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
         return EXIT_OK
     count = len(table_df)
-    table = Table(title=f"{count} object{'' if count == 1 else 's'} measured in {pool}/")
-    for column in ("id", "category", "mass (g)", "F* (N)", "verified", "trial forces (N)", "source", "sessions"):
-        table.add_column(column)
-    for row in table_df.itertuples(index=False):
-        forces = ", ".join(f"{f:.2f}" for f in row.trial_forces_n)
-        table.add_row(
-            row.id, row.category, f"{row.mass_g:g}", f"{row.f_star_n:.2f}", "yes" if row.f_star_verified else "no",
-            forces, row.source, str(row.n_sessions)
-        )
-    _out.print(table)
+    title = f"{count} object{'' if count == 1 else 's'} measured in {pool}/"
+    cells = {
+        "id": table_df["id"], "category": table_df["category"],
+        "mass (g)": [f"{mass_g:g}" for mass_g in table_df["mass_g"]],
+        "F* (N)": [f"{f_star_n:.2f}" for f_star_n in table_df["f_star_n"]],
+        "verified": ["yes" if verified else "no" for verified in table_df["f_star_verified"]],
+        "trial forces (N)": [", ".join(f"{f:.2f}" for f in forces) for forces in table_df["trial_forces_n"]],
+        "source": table_df["source"], "sessions": [str(n) for n in table_df["n_sessions"]],
+    }
+    if _out.is_terminal and count <= RICH_TABLE_MAX_ROWS:
+        table = Table(title=title)
+        for column in cells:
+            table.add_column(column)
+        for row in zip(*cells.values(), strict=True):
+            table.add_row(*row)
+        _out.print(table)
+    else:  # a pipe, or too many rows for rich (about half a millisecond a row): plain columns, nothing cut
+        import pandas as pd
+
+        print(title)
+        print(pd.DataFrame(cells).to_string(index=False, max_colwidth=None) if count else "")
     return EXIT_OK
 
 
