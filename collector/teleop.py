@@ -469,7 +469,7 @@ class TeleopMachine:
         finished, self._finished = self._finished, []
         return finished
 
-    def request_quit(self, reason: str) -> None:
+    def request_abort(self, reason: str) -> None:
         """End the session without an F*: stop, lower, open (an interrupt or a device fault comes here too)."""
         if self._quitting or self.phase is Phase.DONE:
             return
@@ -486,6 +486,20 @@ class TeleopMachine:
             self._start_lowering(t_s)
         elif self.phase is Phase.READY:
             self._enter(Phase.RELEASING, t_s)
+
+    def abandon(self, obs: Observation, reason: str) -> None:
+        """End at once, after the runner stopped the arm and opened the gripper itself (a second interrupt): the
+        session ends without an F*, and a lift not judged yet is aborted with reason. No commands follow."""
+        self.request_abort(reason)
+        for lift in self.lifts:
+            if lift.status is None:
+                lift.status = LiftStatus.ABORTED
+                lift.reason = reason
+
+    @property
+    def result(self) -> Evidence | None:
+        """What the session proved: the accepted evidence for F*, or None (not accepted, or not yet)."""
+        return self.accepted
 
     def command(self, op: OperatorCommand) -> Feedback:
         """Take one operator command; the feedback says whether it was taken and why not."""
@@ -508,7 +522,7 @@ class TeleopMachine:
             self.fault = obs.device_fault
             self.messages.append(f"device fault: {obs.device_fault}")
             self._event(obs.t_s, "fault", obs.device_fault)
-            self.request_quit(f"device fault: {obs.device_fault}")
+            self.request_abort(f"device fault: {obs.device_fault}")
         if self._lift is not None:
             self._lift.peak_force_n = max(self._lift.peak_force_n, obs.grasp_force_n)
         self._track_gap(obs)
@@ -534,7 +548,7 @@ class TeleopMachine:
         if self._quitting or self.phase in (Phase.RELEASING, Phase.DONE):
             return Feedback(False, "the session is ending")
         if op.word == "quit":
-            self.request_quit("quit by the operator")
+            self.request_abort("quit by the operator")
             return Feedback(True, "quitting: lowering and opening first" if self.lifted else "quitting")
         if op.word == "wait":
             assert isinstance(op.value, float)
@@ -659,7 +673,7 @@ class TeleopMachine:
                 self._start_stage = 2
                 self._t_stage_s = obs.t_s
             elif obs.t_s - self._t_stage_s > self.params.timeout_s("opening"):
-                self.request_quit(f"the gripper did not open within {self.params.timeout_s('opening'):g} s")
+                self.request_abort(f"the gripper did not open within {self.params.timeout_s('opening'):g} s")
         elif obs.t_s - self._t_stage_s >= self.params.zero_duration_s:
             self._pending.append(CaptureImage())
             self._enter(Phase.READY, obs.t_s)
@@ -769,7 +783,7 @@ class TeleopMachine:
                 self._enter(Phase.READY, obs.t_s)
         elif obs.t_s - self._t_phase_s > self.params.timeout_s("lowering"):
             self._pending.append(StopArm())
-            self.request_quit(f"lowering took longer than {self.params.timeout_s('lowering'):g} s")
+            self.request_abort(f"lowering took longer than {self.params.timeout_s('lowering'):g} s")
             self._finish_lift_on_end(obs)
             self._enter(Phase.RELEASING, obs.t_s)
 

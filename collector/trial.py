@@ -4,19 +4,32 @@ This is the only place where the protocol meets the devices. Device errors becom
 machine decides how to leave; Ctrl-C becomes an abort request, so the arm is lowered and the gripper opened before the
 trial ends (see forcepool.collector.interrupts). A second Ctrl-C stops the arm and opens the gripper at once, and
 the trial ends there, aborted.
+
+The loop is the one every run on a rig uses, automatic trials, fixed-force lifts and teleoperation alike: a run
+that needs more than the machine and its log (teleoperation reads the operator's commands before each step and
+writes one log per lift) subclasses :class:`TrialRunner` and fills in its hooks, never the loop.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any, Callable, Generic, Protocol
+from typing import Any, Callable, ClassVar, Generic, Protocol, TypeVar
 
 import numpy as np
 
 from forcepool.collector.interrupts import OperatorInterrupt
-from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
-from forcepool.collector.trial_machine import MeasurementMachine, ResultT
+from forcepool.collector.machine_io import (
+    CaptureImage,
+    Command,
+    Event,
+    MoveArm,
+    Observation,
+    SetGap,
+    StopArm,
+    ZeroTactile,
+)
+from forcepool.collector.trial_machine import ResultT
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import DeviceError
 
@@ -24,6 +37,8 @@ _log = logging.getLogger(__name__)
 
 # Gripper and arm state are logged at this rate; the tactile stream at every control step.
 STATE_LOG_PERIOD_S = 0.01
+
+ResultT_co = TypeVar("ResultT_co", covariant=True)
 
 
 class TrialLogSink(Protocol):
@@ -45,25 +60,88 @@ class TrialLogSink(Protocol):
     def event(self, t_s: float, kind: str, text: str, **fields: object) -> None: ...
 
 
+class RunnableMachine(Protocol[ResultT_co]):
+    """The one interface the runner drives: a pure machine, observations in, commands and events out.
+
+    forcepool.collector.trial_machine.MeasurementMachine (the trial, the fixed-force lift) and
+    forcepool.collector.teleop.TeleopMachine are such machines.
+    """
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has ended."""
+        ...
+
+    @property
+    def gap_command_mm(self) -> float:
+        """The gap last commanded (mm), for the gripper state in the log."""
+        ...
+
+    @property
+    def result(self) -> ResultT_co:
+        """What the run measured."""
+        ...
+
+    def step(self, obs: Observation) -> list[Command]:
+        """Advance with the latest observation; the commands to send now, in order."""
+        ...
+
+    def drain_events(self) -> list[Event]:
+        """The events recorded since the last call."""
+        ...
+
+    def request_abort(self, reason: str) -> None:
+        """End the run in order (stop the lift, lower, open)."""
+        ...
+
+    def abandon(self, obs: Observation, reason: str) -> None:
+        """End at once, after the runner stopped the devices itself (an emergency stop); no commands follow."""
+        ...
+
+
 @dataclass
 class TrialRun(Generic[ResultT]):
-    """A finished run: the machine's result and the pre-grasp image (None when the run ended before it)."""
+    """A finished run: the machine's result and the pre-grasp image (None when the run ended before it).
+    stopped_at_once is True when a second interrupt stopped the devices at once and abandoned the machine."""
 
     result: ResultT
     image: np.ndarray | None
+    stopped_at_once: bool = False
 
 
 #: Called with the latest observation and the machine, every few steps (a live display).
-StepCallback = Callable[[Observation, MeasurementMachine[Any]], None]
+StepCallback = Callable[[Observation, Any], None]
+
+
+def emergency_release(rig: Rig) -> None:
+    """Stop the arm and open the gripper now, trying each even when the other fails."""
+    for action in (rig.arm.stop, lambda: rig.gripper.command_gap(rig.gripper.open_gap_mm)):
+        try:
+            action()
+        except Exception as error:  # noqa: BLE001 - keep trying the rest of the safe stop
+            _log.error("emergency release step failed: %s", error)
 
 
 class TrialRunner:
-    """Drives one trial on a rig. on_step, when given, is called every display_every steps (for a live display)."""
+    """Drives one run of a machine on a rig. on_step, when given, is called every display_every steps (for a live
+    display).
+
+    log is where the run is logged; it may be None at construction when a subclass sets it before the run
+    (teleoperation opens one log per lift, and replaces :attr:`log` between steps).
+
+    The hooks, for a subclass (each a no-op here): :meth:`_before_step` after the observation is logged and before
+    the machine steps (it may ask to end the run in order), :meth:`_after_step` once the step's commands went out
+    and its events are logged, and :meth:`_after_abandon` after a second interrupt abandoned the machine.
+    """
+
+    #: Whether the runner logs why it stops a run in order (Ctrl-C, a lost log); teleoperation tells the operator
+    #: on its own display instead.
+    announces_stops: ClassVar[bool] = True
 
     def __init__(
         self,
         rig: Rig,
-        log: TrialLogSink,
+        log: TrialLogSink | None = None,
         on_step: StepCallback | None = None,
         display_every: int = 25,
         interrupt: OperatorInterrupt | None = None,
@@ -78,47 +156,86 @@ class TrialRunner:
         self._fault: str | None = None
         self._last_read_error: str | None = None
 
-    def run(self, machine: MeasurementMachine[ResultT]) -> TrialRun[ResultT]:
-        """Run the machine (a trial, a fixed-force lift) to its end on the rig and return what it measured."""
+    def run(self, machine: RunnableMachine[ResultT]) -> TrialRun[ResultT]:
+        """Run the machine (a trial, a fixed-force lift, a teleop session) to its end on the rig and return what it
+        measured."""
         clock = self.rig.clock
         state_every = max(1, round(STATE_LOG_PERIOD_S / clock.period_s))
         step_index = 0
         abort_requested = False
         while not machine.done:
             try:
-                if self.interrupt is not None and self.interrupt.requested and not abort_requested:
+                reason = None if abort_requested else self._stop_reason()
+                if reason is not None:
                     abort_requested = True
-                    machine.request_abort(self.interrupt.reason)
-                if self.log.failure is not None and not abort_requested:
-                    abort_requested = True
-                    _log.error("the trial log is lost; stopping the trial in order (lower, open)")
-                    machine.request_abort(f"the trial log writer failed: {self.log.failure}")
+                    machine.request_abort(reason)
                 clock.tick()
                 obs = self._observe()
-                self.log.tactile(clock.now_s(), obs.t_s, obs.finger_forces_n, obs.slip)
+                log = self._sink()
+                log.tactile(clock.now_s(), obs.t_s, obs.finger_forces_n, obs.slip)
                 if step_index % state_every == 0:
-                    self.log.gripper_state(obs.t_s, obs.gap_mm, machine.gap_command_mm)
-                    self.log.arm_state(obs.t_s, obs.height_mm)
+                    log.gripper_state(obs.t_s, obs.gap_mm, machine.gap_command_mm)
+                    log.arm_state(obs.t_s, obs.height_mm)
+                reason = self._before_step(obs)
+                if reason is not None and not abort_requested:
+                    abort_requested = True
+                    machine.request_abort(reason)
                 for command in machine.step(obs):
                     self._execute(command, obs.t_s)
-                for event in machine.drain_events():
-                    self.log.event(event.t_s, event.kind, event.text, **event.fields)
+                self._log_events(machine)
+                self._after_step(obs, step_index)
                 if self.on_step is not None and step_index % self.display_every == 0:
                     self.on_step(obs, machine)
                 step_index += 1
             except KeyboardInterrupt:
                 if abort_requested:
                     _log.warning("interrupted again: stopping the arm and opening the gripper now")
-                    self._emergency_release()
+                    emergency_release(self.rig)
                     last = self._last or Observation(clock.now_s(), (0.0, 0.0), False, 0.0, 0.0)
                     machine.abandon(last, "stopped at once by a second interrupt")
-                    for event in machine.drain_events():
-                        self.log.event(event.t_s, event.kind, event.text, **event.fields)
-                    break
-                _log.warning("interrupted: stopping the lift, lowering and opening before exit")
+                    self._log_events(machine)
+                    self._after_abandon(last)
+                    return TrialRun(machine.result, self.image, stopped_at_once=True)
+                if self.announces_stops:
+                    _log.warning("interrupted: stopping the lift, lowering and opening before exit")
                 abort_requested = True
                 machine.request_abort("interrupted by the operator (Ctrl-C)")
         return TrialRun(machine.result, self.image)
+
+    # -- hooks ------------------------------------------------------------------------------------------------------
+
+    def _before_step(self, obs: Observation) -> str | None:
+        """Called with every observation before the machine steps; a reason ends the run in order."""
+        return None
+
+    def _after_step(self, obs: Observation, step_index: int) -> None:  # noqa: B027 - a plain run adds nothing here
+        """Called after every step, once its commands went out and its events are logged."""
+
+    def _after_abandon(self, last: Observation) -> None:  # noqa: B027 - a plain run adds nothing here
+        """Called after a second interrupt abandoned the machine (last: the last observation)."""
+
+    # -- the loop's parts -------------------------------------------------------------------------------------------
+
+    def _stop_reason(self) -> str | None:
+        """Why the run must end in order now: the operator's interrupt, or a log that cannot be written."""
+        if self.interrupt is not None and self.interrupt.requested:
+            return self.interrupt.reason
+        failure = self._sink().failure
+        if failure is not None:
+            if self.announces_stops:
+                _log.error("the trial log is lost; stopping the trial in order (lower, open)")
+            return f"the trial log writer failed: {failure}"
+        return None
+
+    def _sink(self) -> TrialLogSink:
+        if self.log is None:
+            raise RuntimeError("the trial runner has no log: give one, or set runner.log before the run")
+        return self.log
+
+    def _log_events(self, machine: RunnableMachine[Any]) -> None:
+        log = self._sink()
+        for event in machine.drain_events():
+            log.event(event.t_s, event.kind, event.text, **event.fields)
 
     def _observe(self) -> Observation:
         """Read every device; a device error becomes a fault observation built on the last good values."""
@@ -148,29 +265,24 @@ class TrialRunner:
 
     def _execute(self, command: Command, t_s: float) -> None:
         """Send one command; a device error is reported to the machine as a fault at the next step."""
-        rig = self.rig
+        rig, log = self.rig, self._sink()
         try:
             if isinstance(command, SetGap):
-                self.log.gripper_command(t_s, command.gap_mm)
+                log.gripper_command(t_s, command.gap_mm)
                 rig.gripper.command_gap(command.gap_mm)
             elif isinstance(command, MoveArm):
-                self.log.arm_command(t_s, command.height_mm, command.speed_mm_s)
+                log.arm_command(t_s, command.height_mm, command.speed_mm_s)
                 rig.arm.move_to_height(command.height_mm, command.speed_mm_s)
             elif isinstance(command, StopArm):
-                self.log.arm_stop(t_s)
+                log.arm_stop(t_s)
                 rig.arm.stop()
             elif isinstance(command, ZeroTactile):
                 rig.tactile.zero()
             elif isinstance(command, CaptureImage):
                 self.image = rig.camera.capture()
-                self.log.pregrasp_image(t_s, self.image)
+                log.pregrasp_image(t_s, self.image)
         except DeviceError as error:
             _log.error("%s failed: %s", type(command).__name__, error)
             self._fault = f"{type(command).__name__} failed: {type(error).__name__}: {error}"
 
-    def _emergency_release(self) -> None:
-        for action in (self.rig.arm.stop, lambda: self.rig.gripper.command_gap(self.rig.gripper.open_gap_mm)):
-            try:
-                action()
-            except Exception as error:  # noqa: BLE001 - keep trying the rest of the safe stop
-                _log.error("emergency release step failed: %s", error)
+

@@ -182,6 +182,11 @@ class MeasurementMachine(Generic[ResultT]):
         """Abort at the next step: stop the lift, lower, open, then end."""
         self._abort_reason = reason
 
+    def abandon(self, obs: Observation, reason: str) -> None:
+        """End at once, wherever it is, after the caller stopped the devices itself (an emergency stop); each
+        machine says what its result is then."""
+        raise NotImplementedError
+
     def drain_events(self) -> list[Event]:
         """The events recorded since the last call."""
         events, self.events = self.events, []

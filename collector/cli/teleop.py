@@ -38,14 +38,10 @@ from forcepool.collector.cli.support import (
 )
 from forcepool.collector.pending import pending_objects
 from forcepool.collector.teleop import KEYS, TeleopParams
-from forcepool.collector.teleop_session import (
-    KEY_HELP,
-    TeleopDisplay,
-    TeleopResult,
-    TeleopStatus,
-    operator_input,
-    run_teleop,
-)
+from forcepool.collector.teleop_display import TeleopDisplay
+from forcepool.collector.teleop_input import KEY_HELP, operator_input
+from forcepool.collector.teleop_record import TeleopStatus
+from forcepool.collector.teleop_session import TeleopResult, run_teleop
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
