@@ -14,11 +14,35 @@ import queue
 import select
 import sys
 import threading
-from typing import IO, Protocol
+from typing import IO, Protocol, Sequence
 
-from forcepool.collector.teleop import KEYS
+from forcepool.collector.teleop_commands import (
+    Accept,
+    CloseGap,
+    Lift,
+    Lower,
+    OpenGap,
+    OperatorCommand,
+    Quit,
+    StepForce,
+)
 
 _log = logging.getLogger(__name__)
+
+#: Terminal keys and the command each gives.
+KEYS: dict[str, OperatorCommand] = {
+    "o": OpenGap(),
+    "c": CloseGap(),
+    "O": OpenGap(5.0),
+    "C": CloseGap(5.0),
+    "+": StepForce(up=True),
+    "=": StepForce(up=True),
+    "-": StepForce(up=False),
+    "u": Lift(),
+    "d": Lower(),
+    "a": Accept(),
+    "q": Quit(),
+}
 
 #: The keys, as the live display and the help list them.
 KEY_HELP = "o/c open/close 1 mm (O/C 5 mm)  +/- force 0.25 N  u lift  d lower  a accept  q quit"
@@ -29,8 +53,9 @@ class OperatorInput(Protocol):
 
     mode: str  # "keys" or "lines"
 
-    def poll(self, idle: bool) -> list[str]:
-        """The command lines available now; the line mode gives one, and only when idle."""
+    def poll(self, idle: bool) -> Sequence[str | OperatorCommand]:
+        """What the operator gave since the last call: command lines to parse (the line mode gives one, and only
+        when idle), or commands (a terminal's keys)."""
         ...
 
     @property
@@ -108,9 +133,9 @@ class KeyInput:
         tty.setcbreak(self._fd)
         self._termios = termios
 
-    def poll(self, idle: bool) -> list[str]:
-        """Every key pressed since the last call, as command lines (unknown keys are ignored)."""
-        commands: list[str] = []
+    def poll(self, idle: bool) -> list[OperatorCommand]:
+        """The command of every key pressed since the last call (unknown keys are ignored)."""
+        commands: list[OperatorCommand] = []
         while select.select([self._fd], [], [], 0)[0]:
             data = os.read(self._fd, 64).decode(errors="ignore")
             if not data:

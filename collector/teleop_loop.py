@@ -19,15 +19,10 @@ from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker, QueuedTrialLog
 from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.teleop import (
-    Evidence,
-    LiftResult,
-    LiftStatus,
-    TeleopMachine,
-    TeleopParams,
-    parse_command,
-)
+from forcepool.collector.teleop import TeleopMachine, TeleopParams
+from forcepool.collector.teleop_commands import OperatorCommand, parse_command
 from forcepool.collector.teleop_display import TeleopDisplay
+from forcepool.collector.teleop_evidence import Evidence, LiftResult, LiftStatus
 from forcepool.collector.teleop_input import OperatorInput
 from forcepool.collector.trial import TrialRunner
 from forcepool.datasets.catalog import CatalogObject
@@ -125,8 +120,8 @@ class _TeleopLoop(TrialRunner):
 
     def _before_step(self, obs: Observation) -> str | None:
         machine = self.machine
-        for text in self.source.poll(machine.idle):
-            self._operator(text, obs)
+        for given in self.source.poll(machine.idle):
+            self._operator(given, obs)
         if self.source.ended and machine.idle:
             return "the operator's input ended without an accepted F*"
         return None
@@ -144,8 +139,14 @@ class _TeleopLoop(TrialRunner):
 
     # -- the operator and the segments --------------------------------------------------------------------------------
 
-    def _operator(self, text: str, obs: Observation) -> None:
+    def _operator(self, given: str | OperatorCommand, obs: Observation) -> None:
+        """Give the machine one command: a key's, or a line's once parsed (a line that does not parse is refused
+        here, in the log and on the display)."""
         self.operator_commands += 1
+        if not isinstance(given, str):
+            self.machine.command(given)
+            return
+        text = given
         try:
             op = parse_command(text)
         except ConfigurationError as error:

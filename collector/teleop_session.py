@@ -33,8 +33,9 @@ from forcepool.collector.campaign import physical_object, utc_now
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.teleop import Evidence, LiftResult, LiftStatus, TeleopMachine, TeleopParams
+from forcepool.collector.teleop import TeleopMachine, TeleopParams
 from forcepool.collector.teleop_display import TeleopDisplay
+from forcepool.collector.teleop_evidence import Evidence, LiftResult, LiftStatus
 from forcepool.collector.teleop_input import OperatorInput
 from forcepool.collector.teleop_loop import TeleopContext, _TeleopLoop
 from forcepool.collector.teleop_record import TeleopStatus, _record_after_error, _session_record

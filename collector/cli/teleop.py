@@ -37,9 +37,9 @@ from forcepool.collector.cli.support import (
     out_console,
 )
 from forcepool.collector.pending import pending_objects
-from forcepool.collector.teleop import KEYS, TeleopParams
+from forcepool.collector.teleop import TeleopParams
 from forcepool.collector.teleop_display import TeleopDisplay
-from forcepool.collector.teleop_input import KEY_HELP, operator_input
+from forcepool.collector.teleop_input import KEY_HELP, KEYS, operator_input
 from forcepool.collector.teleop_record import TeleopStatus
 from forcepool.collector.teleop_session import TeleopResult, run_teleop
 from forcepool.datasets.pool import Pool

@@ -16,16 +16,20 @@ from rich.console import Console
 
 from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.teleop import (
-    LiftResult,
-    LiftStatus,
-    OperatorCommand,
-    Phase,
-    TeleopMachine,
-    TeleopParams,
-    check_evidence,
+from forcepool.collector.teleop import Phase, TeleopMachine, TeleopParams
+from forcepool.collector.teleop_commands import (
+    Accept,
+    CloseGap,
+    Lift,
+    Lower,
+    OpenGap,
+    SetForce,
+    StepForce,
+    Wait,
     parse_command,
 )
+from forcepool.collector.teleop_evidence import LiftResult, LiftStatus, check_evidence
+from forcepool.collector.teleop_input import KEYS
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.trial_log import read_trial_log
@@ -85,14 +89,22 @@ def test_f_star_is_refused_when_the_latest_lift_at_a_lower_force_held() -> None:
 
 
 def test_command_lines_parse_and_bad_ones_are_named() -> None:
-    assert parse_command("force 2.5") == OperatorCommand("force", 2.5)
-    assert parse_command("  FORCE +  ") == OperatorCommand("force", "+")
-    assert parse_command("wait 0.5  # settle") == OperatorCommand("wait", 0.5)
-    assert parse_command("accept") == OperatorCommand("accept")
+    assert parse_command("force 2.5") == SetForce(2.5)
+    assert parse_command("  FORCE +  ") == StepForce(up=True)
+    assert parse_command("wait 0.5  # settle") == Wait(0.5)
+    assert parse_command("accept") == Accept()
     assert parse_command("# a comment") is None and parse_command("") is None
     for bad in ("jump", "force", "force two", "wait", "lift 3", "close -1"):
         with pytest.raises(ConfigurationError):
             parse_command(bad)
+
+
+def test_typed_commands_print_as_the_lines_that_give_them_and_keys_give_the_same_commands() -> None:
+    for line in ("open", "open 5", "close 2.5", "force 2.5", "force +", "force -", "lift", "lower", "accept",
+                 "accept 1.75", "wait 0.5", "quit"):
+        assert str(parse_command(line)) == line
+    assert KEYS["O"] == parse_command("open 5") and KEYS["c"] == parse_command("close")
+    assert KEYS["="] == KEYS["+"] == parse_command("force +") and KEYS["-"] == parse_command("force -")
 
 
 # -- the machine on a plant -------------------------------------------------------------------------------------------
@@ -134,30 +146,30 @@ def test_targets_above_the_force_limit_off_the_grid_or_while_lifted_are_refused(
     machine = TeleopMachine(ProtocolParams(force_limit_n=3.0), TeleopParams(hold_s=0.2),
                             open_gap_mm=plant.open_gap_mm, min_gap_mm=0.0)
     _drive(machine, plant, [])
-    assert not machine.command(OperatorCommand("force", 3.25)).ok
-    huge = machine.command(OperatorCommand("force", 1e308))  # once an OverflowError
+    assert not machine.command(SetForce(3.25)).ok
+    huge = machine.command(SetForce(1e308))  # once an OverflowError
     assert not huge.ok and "above 2.75 N" in huge.message
     # At the limit or within its margin (0.25 N): the gripper caps the force at the limit, it could never settle.
-    at_limit = machine.command(OperatorCommand("force", 3.0))
+    at_limit = machine.command(SetForce(3.0))
     assert not at_limit.ok and "above 2.75 N, the force limit 3 N less its margin 0.25 N" in at_limit.message
-    assert not machine.command(OperatorCommand("force", 1.1)).ok
-    assert not machine.command(OperatorCommand("force", 0.1)).ok
-    assert not machine.command(OperatorCommand("force", "-")).ok
-    assert not machine.command(OperatorCommand("lift")).ok  # no target yet
-    assert machine.command(OperatorCommand("force", 2.5)).ok
-    assert machine.command(OperatorCommand("force", "+")).ok and machine.target_force_n == 2.75
-    assert not machine.command(OperatorCommand("force", "+")).ok and machine.target_force_n == 2.75
+    assert not machine.command(SetForce(1.1)).ok
+    assert not machine.command(SetForce(0.1)).ok
+    assert not machine.command(StepForce(up=False)).ok
+    assert not machine.command(Lift()).ok  # no target yet
+    assert machine.command(SetForce(2.5)).ok
+    assert machine.command(StepForce(up=True)).ok and machine.target_force_n == 2.75
+    assert not machine.command(StepForce(up=True)).ok and machine.target_force_n == 2.75
     _drive(machine, plant, ["lift"])
     assert machine.lifted
-    assert not machine.command(OperatorCommand("force", 2.0)).ok  # only between lifts
-    assert not machine.command(OperatorCommand("accept")).ok
+    assert not machine.command(SetForce(2.0)).ok  # only between lifts
+    assert not machine.command(Accept()).ok
     # Manual closing stops within the margin of the limit.
     _drive(machine, plant, ["lower"])
-    assert machine.command(OperatorCommand("open", 1.0)).ok  # manual gap control from here
+    assert machine.command(OpenGap(1.0)).ok  # manual gap control from here
     plant.gap_target_mm = machine.gap_command_mm
     forces = []
     for _ in range(40):
-        machine.command(OperatorCommand("close", 1.0))
+        machine.command(CloseGap(1.0))
         for _ in range(50):
             plant.apply(machine.step(plant.observe()))
             plant.advance()
@@ -179,7 +191,7 @@ def test_a_long_manual_close_moves_a_few_mm_and_ends_before_the_force_limit(make
                             min_gap_mm=0.0)
     _drive(machine, plant, [])
     forces: list[float] = []
-    feedback = machine.command(OperatorCommand("close", 500.0))
+    feedback = machine.command(CloseGap(500.0))
     assert feedback.ok and "close to 99.0 mm" in feedback.message and "at most 5 mm at a time" in feedback.message
     messages: list[str] = []
     for _ in range(30):
@@ -187,7 +199,7 @@ def test_a_long_manual_close_moves_a_few_mm_and_ends_before_the_force_limit(make
         messages.extend(machine.drain_messages())
         if any(m.startswith("close stopped") for m in messages):
             break
-        machine.command(OperatorCommand("close", 500.0))
+        machine.command(CloseGap(500.0))
     stopped = [m for m in messages if m.startswith("close stopped")]
     assert stopped and (
         "at 60.0 mm: the grasp force 2.83 N reached 2.75 N, the force limit 3 N less its margin 0.25 N" in stopped[0])
@@ -204,7 +216,7 @@ def test_above_the_force_limit_the_grip_loosens_from_where_the_fingers_are(make_
     _drive(machine, plant, [])
     forces: list[float] = []
     for _ in range(13):  # 5 mm at a time to 39 mm: 2.625 N on the 60 mm object
-        machine.command(OperatorCommand("close", 5.0))
+        machine.command(CloseGap(5.0))
         _manual_session(machine, plant, 100, forces)
     assert machine.gap_command_mm == pytest.approx(39.0) and plant.force_n() == pytest.approx(2.625)
     machine.drain_messages()
@@ -228,9 +240,9 @@ def test_a_lift_after_the_force_did_not_settle_times_out_and_lower_cancels_one(m
     messages = _drive(machine, plant, ["lift"], max_steps=5_000)  # before: pending for ever, never idle
     assert machine.idle and machine.lifts == []
     assert any(m.startswith("lift cancelled: the grasp force did not settle at 2.00 N") for m in messages)
-    assert not machine.command(OperatorCommand("lower")).ok  # nothing to cancel any more
-    assert machine.command(OperatorCommand("lift")).ok and not machine.idle
-    lower = machine.command(OperatorCommand("lower"))
+    assert not machine.command(Lower()).ok  # nothing to cancel any more
+    assert machine.command(Lift()).ok and not machine.idle
+    lower = machine.command(Lower())
     assert lower.ok and lower.message == "lift cancelled" and machine.idle
 
 
