@@ -6,12 +6,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from rich.console import Console, Group
-from rich.live import Live
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
 from forcepool.collector.campaign import CampaignResult, TrialSummary
+from forcepool.collector.live_panel import LivePanel
 from forcepool.collector.machine_io import Observation
 from forcepool.collector.trial_machine import MeasurementMachine
 from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
@@ -28,30 +28,20 @@ class _Live:
     slip_events: int = 0
 
 
-class CampaignDisplay:
+class CampaignDisplay(LivePanel):
     """A live panel (trial, state, grasp force, lift progress, slip count), refreshed from the trial loop.
 
     On a terminal it redraws in place; elsewhere it prints one line per finished trial.
     """
 
+    transient = True
+
     def __init__(self, console: Console, object_id: str, trials: int, lift_height_mm: float) -> None:
-        self.console = console
+        super().__init__(console, live=console.is_terminal)
         self.object_id = object_id
         self.trials = trials
         self.lift_height_mm = lift_height_mm
         self._now = _Live()
-        self._live: Live | None = None
-
-    def __enter__(self) -> "CampaignDisplay":
-        if self.console.is_terminal:
-            self._live = Live(self, console=self.console, refresh_per_second=10, transient=True)
-            self._live.__enter__()
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        if self._live is not None:
-            self._live.__exit__(*exc_info)
-            self._live = None
 
     def trial_started(self, index: int) -> None:
         """A trial begins."""

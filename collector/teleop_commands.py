@@ -16,6 +16,7 @@ operator events read the same whether the command came from a script's line or a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import ClassVar, Union
@@ -30,8 +31,9 @@ class _Command:
     word: ClassVar[str]
 
     def argument(self) -> float | str | None:
-        """The argument the command line names, or None."""
-        return None
+        """The argument the command line names: the command's one field, if it has one (None: not given)."""
+        values = [getattr(self, f.name) for f in dataclasses.fields(self)]
+        return values[0] if values else None
 
     def __str__(self) -> str:
         value = self.argument()
@@ -41,25 +43,24 @@ class _Command:
 
 
 @dataclass(frozen=True)
-class OpenGap(_Command):
-    """Open by step_mm (None: the fine step); manual gap control."""
+class _GapMove(_Command):
+    """A manual gap move by step_mm (None: the fine step)."""
 
-    word: ClassVar[str] = "open"
     step_mm: float | None = None
-
-    def argument(self) -> float | None:
-        return self.step_mm
 
 
 @dataclass(frozen=True)
-class CloseGap(_Command):
+class OpenGap(_GapMove):
+    """Open by step_mm (None: the fine step); manual gap control."""
+
+    word: ClassVar[str] = "open"
+
+
+@dataclass(frozen=True)
+class CloseGap(_GapMove):
     """Close by step_mm (None: the fine step; at most max_close_step_mm); manual gap control."""
 
     word: ClassVar[str] = "close"
-    step_mm: float | None = None
-
-    def argument(self) -> float | None:
-        return self.step_mm
 
 
 @dataclass(frozen=True)
@@ -68,9 +69,6 @@ class SetForce(_Command):
 
     word: ClassVar[str] = "force"
     force_n: float
-
-    def argument(self) -> float:
-        return self.force_n
 
 
 @dataclass(frozen=True)
@@ -105,9 +103,6 @@ class Accept(_Command):
     word: ClassVar[str] = "accept"
     f_star_n: float | None = None
 
-    def argument(self) -> float | None:
-        return self.f_star_n
-
 
 @dataclass(frozen=True)
 class Wait(_Command):
@@ -115,9 +110,6 @@ class Wait(_Command):
 
     word: ClassVar[str] = "wait"
     duration_s: float
-
-    def argument(self) -> float:
-        return self.duration_s
 
 
 @dataclass(frozen=True)

@@ -6,11 +6,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rich.console import Console, Group
-from rich.live import Live
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from forcepool.collector.live_panel import LivePanel
 from forcepool.collector.machine_io import Observation
 from forcepool.collector.teleop import TeleopMachine
 from forcepool.collector.teleop_input import KEY_HELP
@@ -32,28 +32,15 @@ class _Now:
     last: list[str] = field(default_factory=list)
 
 
-class TeleopDisplay:
+class TeleopDisplay(LivePanel):
     """The operator's view: a live panel on a terminal (forces per finger, slip, gap, height, target, lifts), or
     one line per message elsewhere."""
 
     def __init__(self, console: Console, object_id: str, lift_height_mm: float, *, live: bool | None = None) -> None:
-        self.console = console
+        super().__init__(console, live=console.is_terminal if live is None else live)
         self.object_id = object_id
         self.lift_height_mm = lift_height_mm
-        self.live = console.is_terminal if live is None else live
         self._now = _Now()
-        self._live: Live | None = None
-
-    def __enter__(self) -> "TeleopDisplay":
-        if self.live:
-            self._live = Live(self, console=self.console, refresh_per_second=10, transient=False)
-            self._live.__enter__()
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        if self._live is not None:
-            self._live.__exit__(*exc_info)
-            self._live = None
 
     def message(self, text: str, t_s: float) -> None:
         """Tell the operator something (a command's answer, a lift's result)."""
