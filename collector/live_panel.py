@@ -5,7 +5,7 @@ from __future__ import annotations
 from types import TracebackType
 from typing import ClassVar, Self
 
-from rich.console import Console
+from rich.console import Console, RenderableType
 from rich.live import Live
 
 
@@ -25,6 +25,10 @@ class LivePanel:
             self._live = Live(self, console=self.console, refresh_per_second=10, transient=self.transient)
             self._live.__enter__()
         return self
+
+    def __rich__(self) -> RenderableType:
+        """The panel, as rich draws it."""
+        raise NotImplementedError
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  traceback: TracebackType | None) -> None:

@@ -14,7 +14,7 @@ import queue
 import select
 import sys
 import threading
-from typing import IO, Protocol, Sequence
+from typing import IO, Any, Protocol, Sequence
 
 from forcepool.collector.teleop_commands import (
     Accept,
@@ -129,7 +129,7 @@ class KeyInput:
         import tty
 
         self._fd = stream.fileno()
-        self._saved = termios.tcgetattr(self._fd)
+        self._saved: list[Any] | None = termios.tcgetattr(self._fd)
         tty.setcbreak(self._fd)
         self._termios = termios
 
