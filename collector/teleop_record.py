@@ -1,8 +1,8 @@
 """The pool record of a teleop session, and what is recorded when a session ends on an error.
 
 The status is "measured" with F* once the operator accepted it with the evidence (see
-:func:`forcepool.collector.teleop.check_evidence`), and "aborted" when the session ended otherwise (quit, end of
-input, Ctrl-C, a device fault, an error) after at least one lift: the lifts are kept, with the reason.
+:func:`forcepool.collector.teleop_evidence.check_evidence`), and "aborted" when the session ended otherwise (quit,
+end of input, Ctrl-C, a device fault, an error) after at least one lift: the lifts are kept, with the reason.
 """
 
 from __future__ import annotations

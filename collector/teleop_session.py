@@ -11,8 +11,8 @@ What is recorded, in one pool session with source "teleop":
   session) until this lift is lowered again, so it holds the operator's commands (events of kind "operator") and
   the force setting that led to the lift; the first one also holds the pre-grasp image;
 - the status is "measured" with F* once the operator accepted it with the evidence (see
-  :func:`forcepool.collector.teleop.check_evidence`), and "aborted" when the session ended otherwise (quit, end of
-  input, Ctrl-C, a device fault) after at least one lift: the lifts are kept, with the reason;
+  :func:`forcepool.collector.teleop_evidence.check_evidence`), and "aborted" when the session ended otherwise
+  (quit, end of input, Ctrl-C, a device fault) after at least one lift: the lifts are kept, with the reason;
 - a session that ends before its first lift records nothing (its staging directory is removed);
 - a session that ends on an error (the rig's preparation, the log writer, a bug) stops the arm and opens the gripper
   at once, records the lifts finished so far as "aborted" with the error as the reason (or logs that nothing was
