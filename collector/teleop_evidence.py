@@ -104,10 +104,12 @@ def _check_one(lifts: Sequence[LiftResult], f_star_n: float, step_n: float, min_
     held = _latest_at(lifts, f_star_n)
     if held is None:
         return Evidence(False, f_star_n, None, None, f"no lift at {f_star_n:.2f} N yet")
-    if held.status is not LiftStatus.HELD:
+    status = held.status
+    if status is not LiftStatus.HELD:
+        assert status is not None  # _latest_at gives judged lifts only
         return Evidence(
             False, f_star_n, None, held,
-            f"the latest lift at {f_star_n:.2f} N (lift {held.index}) did not hold: {held.status.value}",
+            f"the latest lift at {f_star_n:.2f} N (lift {held.index}) did not hold: {status.value}",
         )
     if f_star_n <= min_force_n + EPS_N:
         return Evidence(

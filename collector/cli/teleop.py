@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.prompt import Confirm
 from rich.table import Table
 
+from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_NEEDS_TELEOP, EXIT_OK
 from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
@@ -28,14 +29,7 @@ from forcepool.collector.cli.options import (
     protocol_params,
     reflow,
 )
-from forcepool.collector.cli.support import (
-    EXIT_DEVICE_FAULT,
-    EXIT_NEEDS_TELEOP,
-    EXIT_OK,
-    err_console,
-    exits_cleanly,
-    out_console,
-)
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.pending import pending_objects
 from forcepool.collector.teleop import TeleopParams
 from forcepool.collector.teleop_display import TeleopDisplay
