@@ -6,7 +6,15 @@ import time
 from types import TracebackType
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from forcepool.collector.catalog_campaign import ERROR, SKIPPED, ObjectOutcome
@@ -23,7 +31,7 @@ class CatalogProgress:
         self.done = self.measured = self.failed = 0
         self._started_s = time.monotonic()
         self._progress: Progress | None = None
-        self._task = 0
+        self._task = TaskID(0)
 
     def __enter__(self) -> CatalogProgress:
         if self.console.is_terminal:

@@ -14,16 +14,7 @@ from typing import Any, Callable, Optional, TypeVar
 import typer
 from rich.console import Console
 
-from forcepool.collector.cli.exit_codes import (  # noqa: F401 - re-exported for the commands
-    EXIT_BAD_INPUT,
-    EXIT_CODES_HELP,
-    EXIT_DEVICE_FAULT,
-    EXIT_INTERNAL,
-    EXIT_INTERRUPTED,
-    EXIT_NEEDS_TELEOP,
-    EXIT_OK,
-    EXIT_POOL_ERROR,
-)
+from forcepool.collector.cli.exit_codes import EXIT_INTERRUPTED, EXIT_OK
 from forcepool.protocols.errors import ForcepoolError
 
 err_console = Console(stderr=True, soft_wrap=True)
