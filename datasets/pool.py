@@ -36,7 +36,7 @@ import json
 import logging
 import os
 import shutil
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -357,7 +357,7 @@ class SessionBatch:
         """Remove everything staged (before :meth:`commit`)."""
         shutil.rmtree(self.staging_dir, ignore_errors=True)
 
-    def commit(self, sessions: list[tuple[SessionBuilder, Session | Mapping[str, Any]]]) -> list[Path]:
+    def commit(self, sessions: Sequence[tuple[SessionBuilder, Session | Mapping[str, Any]]]) -> list[Path]:
         """Write every record, then the journal, then move every session into place; return their final
         directories in order. A PoolError before the journal is written leaves the pool as it was (the batch stays
         staged for :meth:`discard`); after it, the batch is committed and finishing it is only renames."""

@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.prompt import Confirm
 from rich.table import Table
 
+from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_NEEDS_TELEOP, EXIT_OK
 from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
@@ -28,24 +29,13 @@ from forcepool.collector.cli.options import (
     protocol_params,
     reflow,
 )
-from forcepool.collector.cli.support import (
-    EXIT_DEVICE_FAULT,
-    EXIT_NEEDS_TELEOP,
-    EXIT_OK,
-    err_console,
-    exits_cleanly,
-    out_console,
-)
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.pending import pending_objects
-from forcepool.collector.teleop import KEYS, TeleopParams
-from forcepool.collector.teleop_session import (
-    KEY_HELP,
-    TeleopDisplay,
-    TeleopResult,
-    TeleopStatus,
-    operator_input,
-    run_teleop,
-)
+from forcepool.collector.teleop import TeleopParams
+from forcepool.collector.teleop_display import TeleopDisplay
+from forcepool.collector.teleop_input import KEY_HELP, KEYS, operator_input
+from forcepool.collector.teleop_record import TeleopStatus
+from forcepool.collector.teleop_session import TeleopResult, run_teleop
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
