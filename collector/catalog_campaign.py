@@ -144,7 +144,7 @@ def already_measured(pool: Pool, object_id: str, params: ProtocolParams) -> Path
     if not pool.root.exists():
         return None
     session = pool.latest_successful(object_id)
-    if session is None or session.record.get("protocol") != _as_stored(params.as_record()):
+    if session is None or session.data.protocol != _as_stored(params.as_record()):
         return None
     return session.dir
 

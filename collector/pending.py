@@ -81,7 +81,7 @@ def pending_objects(pool: Pool) -> list[PendingObject]:
             mass_g=obj.get("mass_g"),
             session_id=failed.session_id,
             started_at=failed.started_at,
-            reason=failed.record.get("failure_reason"),
+            reason=failed.data.failure_reason,
             failed_status=failed_trials[-1].status if failed_trials else None,
             previous_f_star_n=earlier[-1].f_star_n if earlier else None,
             attempts_since=len(later),

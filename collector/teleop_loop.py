@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker, QueuedTrialLog
@@ -27,6 +26,7 @@ from forcepool.collector.teleop_input import OperatorInput
 from forcepool.collector.trial import TrialRunner
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import SessionBuilder
+from forcepool.datasets.records import Trial
 from forcepool.drivers.interfaces import Rig
 from forcepool.protocols.errors import ConfigurationError
 
@@ -99,7 +99,7 @@ class _TeleopLoop(TrialRunner):
         self.display = display
         self.rig_record = rig.describe()
         self.epoch_ns = time.time_ns() - round(rig.clock.now_s() * 1e9)
-        self.trials: list[dict[str, Any]] = []
+        self.trials: list[Trial] = []
         self.operator_commands = 0
         self._pacer = _Pacer()
         self._segment: QueuedTrialLog | None = None
@@ -206,20 +206,21 @@ class _TeleopLoop(TrialRunner):
             if image is not None:
                 image.unlink(missing_ok=True)
             return
-        self.trials.append({
-            "index": lift.index,
-            "status": lift.status.value if lift.status else LiftStatus.ABORTED.value,
-            "force_n": lift.force_n if lift.status is LiftStatus.HELD else None,
-            "slip_events": lift.slip_events,
-            "tightenings": 0,
-            "protocol_time_s": round(self.rig.clock.now_s() - self._segment_start_s, 6),
-            "wall_time_s": round(time.perf_counter() - self._segment_wall_s, 4),
-            "reason": lift.reason,
-            "target_force_n": lift.target_force_n,
-            "start_force_n": lift.start_force_n,
-            "peak_force_n": lift.peak_force_n,
-            "slip_at_mm": lift.slip_at_mm,
-            "lift_time_s": None if lift.t_lowered_s is None else round(lift.t_lowered_s - lift.t_start_s, 6),
-            "image": image.relative_to(session.root).as_posix() if image is not None else None,
-            "log": segment.path.relative_to(session.root).as_posix(),
-        })
+        self.trials.append(Trial.of(
+            f"teleop lift {lift.index}",
+            index=lift.index,
+            status=lift.status.value if lift.status else LiftStatus.ABORTED.value,
+            force_n=lift.force_n if lift.status is LiftStatus.HELD else None,
+            slip_events=lift.slip_events,
+            tightenings=0,
+            protocol_time_s=round(self.rig.clock.now_s() - self._segment_start_s, 6),
+            wall_time_s=round(time.perf_counter() - self._segment_wall_s, 4),
+            reason=lift.reason,
+            target_force_n=lift.target_force_n,
+            start_force_n=lift.start_force_n,
+            peak_force_n=lift.peak_force_n,
+            slip_at_mm=lift.slip_at_mm,
+            lift_time_s=None if lift.t_lowered_s is None else round(lift.t_lowered_s - lift.t_start_s, 6),
+            image=image.relative_to(session.root).as_posix() if image is not None else None,
+            log=segment.path.relative_to(session.root).as_posix(),
+        ))

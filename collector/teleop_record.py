@@ -51,7 +51,7 @@ def _session_record(
         if accepted.failed is not None:
             roles[accepted.failed.index] = "failed_below_f_star"
     where = f"the teleop session of {obj.id!r}"
-    trials = [Trial.of(where, **trial, evidence=roles.get(trial["index"])) for trial in loop.trials]
+    trials = [Trial.of(where, **trial.stored(), evidence=roles.get(trial.index)) for trial in loop.trials]
     evidence = None if accepted is None else TeleopEvidence.of(
         where, held_trial=accepted.held.index if accepted.held else None,
         failed_trial=accepted.failed.index if accepted.failed else None, text=accepted.reason)
