@@ -27,11 +27,11 @@ from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.collector.trial_machine import MeasurementMachine, Outcome, TrialMachine
-from forcepool.collector.verification import Verification, VerificationLift, lift_held, verify_label
+from forcepool.collector.verification import lift_held, verify_label
+from forcepool.collector.verification import verification as verification_of
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
-from forcepool.datasets.records import AUTO_SOURCE, Session, SessionStatus, Trial
-from forcepool.datasets.records import Verification as VerificationRecord
+from forcepool.datasets.records import AUTO_SOURCE, Session, SessionStatus, Trial, Verification, VerificationLift
 from forcepool.drivers.interfaces import PhysicalObject, Rig
 from forcepool.protocols.errors import PoolError
 
@@ -228,7 +228,8 @@ class _TrialRecorder:
         }
         self._drive(machine, log_path, metadata)
         res = machine.result
-        lift = VerificationLift(
+        lift = VerificationLift.of(
+            f"verification lift {index}",
             index=index,
             target_force_n=target_force_n,
             outcome=res.outcome.value,
@@ -241,6 +242,7 @@ class _TrialRecorder:
             protocol_time_s=round(res.protocol_time_s, 6),
             wall_time_s=round(time.perf_counter() - wall_start_s, 4),
             log=log_path.relative_to(session.root).as_posix(),
+            evidence=None,
         )
         self.lifts.append(lift)
         return lift
@@ -338,13 +340,13 @@ def _session_record(
         verified=result.verified,
         failure_reason=result.failure_reason,
         trials=result.trials,
-        verification=None if verification is None else VerificationRecord.of(where, **verification.as_record()),
+        verification=verification,
     )
 
 
 def _unfinished(f_star_protocol_n: float, reason: str, lifts: list[VerificationLift]) -> Verification:
     """A verification that stopped before it ended (an interrupt, a lost log), with the lifts made so far."""
-    return Verification(False, None, f_star_protocol_n, reason, ended=LiftOutcome.ABORTED.value, lifts=lifts)
+    return verification_of(f_star_protocol_n, reason, lifts, ended=LiftOutcome.ABORTED.value)
 
 
 def _verify(

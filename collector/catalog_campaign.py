@@ -124,9 +124,9 @@ def campaign_json(result: CampaignResult) -> dict[str, Any]:
             for t in result.trials
         ],
         "verification": None if verification is None else {
-            **verification.as_record(),
+            **verification.stored(),
             "lifts": [
-                {**dataclasses.asdict(lift), "log": str(session / lift.log) if session else lift.log}
+                {**lift.stored(), "log": str(session / lift.log) if session else lift.log}
                 for lift in verification.lifts
             ],
         },

@@ -14,11 +14,11 @@ for (forcepool.collector.teleop.check_evidence).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from typing import Any, Callable
+from typing import Callable
 
 from forcepool.collector.fixed_force_lift import DID_NOT_HOLD, LiftOutcome
 from forcepool.collector.params import ProtocolParams
+from forcepool.datasets.records import Verification, VerificationLift
 
 _EPS_N = 1e-6
 
@@ -85,50 +85,19 @@ class LabelSearch:
         return below_n if below_n >= self.min_force_n - _EPS_N else None
 
 
-@dataclass
-class VerificationLift:
-    """One verification lift as recorded in the session. Forces in N, times in s; log is relative to the session.
-
-    outcome is a fixed-force lift's outcome (held, slipped, dropped, ...); held says whether the force held (None
-    when the lift showed nothing about it); evidence is held_at_f_star, failed_below_f_star or None.
-    """
-
-    index: int
-    target_force_n: float
-    outcome: str
-    held: bool | None
-    reason: str | None
-    reached_force_n: float | None
-    hold_force_n: float | None
-    peak_force_n: float
-    slip_events: int
-    protocol_time_s: float
-    wall_time_s: float
-    log: str
-    evidence: str | None = None
-
-
-@dataclass
-class Verification:
-    """The end of a label's verification.
+def verification(f_star_protocol_n: float, reason: str, lifts: list[VerificationLift], *, verified: bool = False,
+                 f_star_n: float | None = None, held_lift: int | None = None, failed_lift: int | None = None,
+                 ended: str | None = None) -> Verification:
+    """The end of a label's verification, as the session records it (every field set, so every key is stored).
 
     verified: whether a label was proven; f_star_n: that label (None otherwise); held_lift and failed_lift: the
     indices of the evidence lifts (failed_lift None when the label is the lowest level); ended: how the last lift
     ended when it was not judged (aborted, device_fault, no_contact, ...), else None.
     """
-
-    verified: bool
-    f_star_n: float | None
-    f_star_protocol_n: float
-    reason: str
-    held_lift: int | None = None
-    failed_lift: int | None = None
-    ended: str | None = None
-    lifts: list[VerificationLift] = field(default_factory=list)
-
-    def as_record(self) -> dict[str, Any]:
-        """The verification as plain data for the session record."""
-        return asdict(self)
+    return Verification.of(
+        "the label's verification", verified=verified, f_star_n=f_star_n, f_star_protocol_n=f_star_protocol_n,
+        reason=reason, held_lift=held_lift, failed_lift=failed_lift, ended=ended, lifts=lifts,
+    )
 
 
 LiftFunction = Callable[[int, float], VerificationLift]
@@ -146,30 +115,33 @@ def verify_label(f_star_protocol_n: float, params: ProtocolParams, lift: LiftFun
         done = lift(len(lifts) + 1, target_n)
         lifts.append(done)
         if done.held is None:
-            return Verification(
-                False, None, f_star_protocol_n, f"verification lift {done.index} at {target_n:g} N ended "
-                f"{done.outcome}: {done.reason}", ended=done.outcome, lifts=lifts,
-            )
+            return verification(f_star_protocol_n, f"verification lift {done.index} at {target_n:g} N ended "
+                                f"{done.outcome}: {done.reason}", lifts, ended=done.outcome)
         search.record(target_n, done.held)
     verified_n = search.verified_n
     if verified_n is None:
-        return Verification(False, None, f_star_protocol_n, search.failed_reason or "not verified", lifts=lifts)
+        return verification(f_star_protocol_n, search.failed_reason or "not verified", lifts)
     held = _latest_at(lifts, verified_n)
     below_n = search.below_n
     failed = _latest_at(lifts, below_n) if below_n is not None else None
     if held is not None:
-        held.evidence = HELD_AT_F_STAR
+        held = _with_evidence(lifts, held, HELD_AT_F_STAR)
     if failed is not None:
-        failed.evidence = FAILED_BELOW_F_STAR
+        failed = _with_evidence(lifts, failed, FAILED_BELOW_F_STAR)
     if failed is None:
         reason = f"lift {held.index if held else '?'} held at {verified_n:g} N, the lowest level (the start force)"
     else:
         reason = (f"lift {held.index if held else '?'} held at {verified_n:g} N and lift {failed.index} at "
                   f"{below_n:g} N {failed.outcome}")
-    return Verification(
-        True, verified_n, f_star_protocol_n, reason, held_lift=held.index if held else None,
-        failed_lift=failed.index if failed else None, lifts=lifts,
-    )
+    return verification(f_star_protocol_n, reason, lifts, verified=True, f_star_n=verified_n,
+                        held_lift=held.index if held else None, failed_lift=failed.index if failed else None)
+
+
+def _with_evidence(lifts: list[VerificationLift], lift: VerificationLift, role: str) -> VerificationLift:
+    """Give one of the lifts its evidence role (the records are frozen: the list gets the updated copy)."""
+    updated = lift.model_copy(update={"evidence": role})
+    lifts[lifts.index(lift)] = updated
+    return updated
 
 
 def _latest_at(lifts: list[VerificationLift], force_n: float) -> VerificationLift | None:
