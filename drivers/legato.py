@@ -22,22 +22,20 @@ Open one from a rig file (``backend = "legato"``) or from Python::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import serial
 
 from forcepool.drivers import safe_exit
-from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import DeviceInfo, Gripper
+from forcepool.drivers.legato_bus import NO_ANSWER_HINT, LegatoBus
+from forcepool.drivers.legato_settings import WHAT, LegatoSettings
 from forcepool.drivers.serial_port import open_serial
 from forcepool.protocols import xm430
 from forcepool.protocols.dynamixel import (
-    PacketDecoder,
     StatusPacket,
     parse_ping_reply,
     ping_packet,
@@ -57,12 +55,6 @@ from forcepool.protocols.errors import (
 
 _log = logging.getLogger(__name__)
 
-WHAT = "LEGATO gripper"
-
-NO_ANSWER_HINT = (
-    "check the 12 V supply to the servos, the servo IDs (left_id, right_id) and the baud rate "
-    "(LEGATO 1 Mbps = register 3, FORTE 4 Mbps = register 6); the Dynamixel Wizard can scan the bus"
-)
 FAULT_HINTS: dict[str, str] = {
     "overload": "a finger pushed harder than the servo can hold (a jam, or too high a goal current): free it, then "
     "call reboot() (or set reboot_on_fault = true)",
@@ -82,223 +74,8 @@ _STATE_NAMES = ("present_current", "present_velocity", "present_position")
 _GOAL = xm430.register("goal_position")
 _WATCHDOG = xm430.register("bus_watchdog")
 _TORQUE = xm430.register("torque_enable")
-_STATUS_MIN_BYTES = 11
 _OPEN_TOLERANCE_MM = 1.0
 _REBOOT_WAIT_S = 2.0
-
-
-@dataclass(frozen=True)
-class LegatoSettings:
-    """How one LEGATO gripper is wired and calibrated (the keys of its ``[gripper]`` table in a rig file).
-
-    port: a pyserial URL (``/dev/serial/by-id/...``, an emulator's ``/dev/pts/N``). baud: bits per second.
-    left_id, right_id: the servo IDs; left_open_sign, right_open_sign: +1 or -1, the direction of increasing
-    position counts that opens that finger. gap_a_mm, gap_b_mm: the calibration gap = a sin(theta) + b.
-    open_angle_deg: the finger angle when fully open; min_angle_deg: the smallest commanded angle (negative: the
-    compliant fingers squeeze past contact, so the smallest gap may be negative). goal_current_ceiling_ma: the
-    most current either servo may push with. finger_force_n_per_ma: the pad force per mA of motor current, to turn
-    the rig's force limit into a current. profile_velocity: the servo's Profile Velocity (0.229 rpm units; 0 is
-    its top speed). timeout_s: how long to wait for a reply; retries: how often to repeat a transaction that got
-    no good reply. watchdog_ms: the Bus Watchdog period while moving (0 disables it). reboot_on_fault: reboot a
-    servo with a hardware error at once (the fault is still raised).
-    """
-
-    port: str
-    baud: int = 1_000_000
-    left_id: int = 1
-    right_id: int = 2
-    left_open_sign: int = 1
-    right_open_sign: int = -1
-    gap_a_mm: float = 160.0
-    gap_b_mm: float = -9.5
-    open_angle_deg: float = 45.0
-    min_angle_deg: float = -35.0
-    goal_current_ceiling_ma: float = 320.0
-    finger_force_n_per_ma: float = 0.02
-    profile_velocity: int = 51
-    timeout_s: float = 0.05
-    retries: int = 3
-    watchdog_ms: float = 100.0
-    reboot_on_fault: bool = False
-
-    def __post_init__(self) -> None:
-        self._check()
-
-    def gap_mm(self, theta_rad: float) -> float:
-        """The gap between the fingers at finger angle ``theta_rad`` (0 closed, positive opening), in mm."""
-        return self.gap_a_mm * math.sin(theta_rad) + self.gap_b_mm
-
-    def angle_rad(self, gap_mm: float) -> float:
-        """The finger angle that gives ``gap_mm`` (the inverse of :meth:`gap_mm`, clamped to +/-90 degrees)."""
-        ratio = (gap_mm - self.gap_b_mm) / self.gap_a_mm
-        return math.asin(max(-1.0, min(1.0, ratio)))
-
-    @classmethod
-    def known_keys(cls) -> list[str]:
-        """Every setting's name, in declaration order."""
-        return [f.name for f in dataclasses.fields(cls)]
-
-    @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> "LegatoSettings":
-        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
-        reject_unknown_settings(settings, cls.known_keys(), WHAT, "gripper")
-        if "port" not in settings:
-            raise ConfigurationError(f"{WHAT}: the setting 'port' is required (a device path or pyserial URL)")
-        values: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):
-            if f.name in settings:
-                values[f.name] = _coerce(f.name, settings[f.name], f.type)
-        return cls(**values)
-
-    def _check(self) -> None:
-        def bad(name: str, why: str) -> ConfigurationError:
-            return ConfigurationError(f"{WHAT}: {name} = {getattr(self, name)!r}: {why}")
-
-        if not isinstance(self.port, str) or not self.port:
-            raise bad("port", "must be a device path or pyserial URL")
-        if self.baud <= 0:
-            raise bad("baud", f"must be positive (the XM430 knows {sorted(xm430.BAUD_RATES_BPS.values())})")
-        for name in ("left_id", "right_id"):
-            if not 0 <= getattr(self, name) <= 252:
-                raise bad(name, "must be a servo ID, 0..252")
-        if self.left_id == self.right_id:
-            raise bad("right_id", "must differ from left_id")
-        for name in ("left_open_sign", "right_open_sign"):
-            if getattr(self, name) not in (1, -1):
-                raise bad(name, "must be +1 or -1")
-        if not self.gap_a_mm > 0 or not math.isfinite(self.gap_a_mm):
-            raise bad("gap_a_mm", "must be a positive number of millimetres")
-        if not math.isfinite(self.gap_b_mm):
-            raise bad("gap_b_mm", "must be a finite number of millimetres")
-        if not 0 < self.open_angle_deg <= 90:
-            raise bad("open_angle_deg", "must be within (0, 90] degrees")
-        if not -90 <= self.min_angle_deg < self.open_angle_deg:
-            raise bad("min_angle_deg", "must be within [-90, open_angle_deg) degrees")
-        if not self.goal_current_ceiling_ma > 0:
-            raise bad("goal_current_ceiling_ma", "must be a positive current in mA")
-        if not self.finger_force_n_per_ma > 0:
-            raise bad("finger_force_n_per_ma", "must be positive (newtons per mA)")
-        if not 0 <= self.profile_velocity <= 32767:
-            raise bad("profile_velocity", "must be within 0..32767 (0.229 rpm units)")
-        if not self.timeout_s > 0:
-            raise bad("timeout_s", "must be positive seconds")
-        if not 0 <= self.retries <= 20:
-            raise bad("retries", "must be within 0..20")
-        if not 0 <= self.watchdog_ms <= 127 * xm430.BUS_WATCHDOG_UNIT_MS:
-            raise bad("watchdog_ms", f"must be within 0..{127 * xm430.BUS_WATCHDOG_UNIT_MS} ms (0 disables it)")
-
-
-def _coerce(name: str, value: Any, kind: Any) -> Any:
-    kind = kind if isinstance(kind, str) else getattr(kind, "__name__", str(kind))
-    try:
-        if kind == "bool":
-            if isinstance(value, bool):
-                return value
-            raise TypeError
-        if kind == "int":
-            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
-                raise TypeError
-            return int(value)
-        if kind == "float":
-            if isinstance(value, bool):
-                raise TypeError
-            return float(value)
-        if kind == "str":
-            if not isinstance(value, str):
-                raise TypeError
-            return value
-    except (TypeError, ValueError):
-        raise ConfigurationError(f"{WHAT}: {name} = {value!r}: must be a {kind}") from None
-    return value
-
-
-class _Bus:
-    """Transactions on one Protocol 2.0 port: send, collect the expected statuses, retry, count."""
-
-    def __init__(self, port: serial.SerialBase, retries: int, timeout_s: float) -> None:
-        self.port = port
-        self.retries = retries
-        self.timeout_s = timeout_s
-        self.decoder = PacketDecoder()
-        self.counts = {"transactions": 0, "retries": 0, "timeouts": 0, "crc_errors": 0, "bad_replies": 0}
-        self.last_error = ""
-        self._dirty = True
-
-    def send(self, packet: bytes) -> None:
-        """Write a packet that gets no reply (sync write, broadcast)."""
-        try:
-            self.port.write(packet)
-        except (serial.SerialException, OSError) as error:
-            raise DeviceError(f"{WHAT}: write to {self.port.port} failed: {error}", hint=NO_ANSWER_HINT) from error
-
-    def transact(self, packet: bytes, expected: Sequence[tuple[int, int]], what: str) -> dict[int, StatusPacket]:
-        """Send ``packet`` and return the status of every ``(servo_id, data_length)`` in ``expected``.
-
-        A status with an error result has no data and is returned as is. A timeout or a corrupted reply is retried
-        (``retries`` times); when a servo stays silent, DeviceTimeoutError names it.
-        """
-        self.counts["transactions"] += 1
-        missing: dict[int, int] = dict(expected)
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.counts["retries"] += 1
-            got = self._attempt(packet, expected)
-            if len(got) == len(expected):
-                return got
-            missing = {servo_id: length for servo_id, length in expected if servo_id not in got}
-            self._dirty = True
-        self.counts["timeouts"] += 1
-        ids = ", ".join(str(servo_id) for servo_id in missing)
-        message = f"{WHAT}: no reply from servo {ids} to {what} after {self.retries + 1} tries"
-        self.last_error = message
-        raise DeviceTimeoutError(message, hint=NO_ANSWER_HINT)
-
-    def _attempt(self, packet: bytes, expected: Sequence[tuple[int, int]]) -> dict[int, StatusPacket]:
-        port, decoder = self.port, self.decoder
-        try:
-            if self._dirty:
-                port.reset_input_buffer()
-                decoder.clear()
-                self._dirty = False
-            port.write(packet)
-            lengths = dict(expected)
-            got: dict[int, StatusPacket] = {}
-            crc_errors = decoder.crc_errors
-            deadline = time.monotonic() + self.timeout_s
-            # First ask for every reply in full (one read when all is well: a reply carrying an error result is
-            # shorter, and only then does this read wait out the timeout); after that, for what is surely coming.
-            need = sum(_STATUS_MIN_BYTES + length for length in lengths.values())
-            while len(got) < len(lengths):
-                data = port.read(max(1, need))
-                if data:
-                    packets = decoder.feed(data)
-                elif decoder.pending_bytes:
-                    packets = decoder.resync()  # a LEN corrupted upwards: look for good packets behind it
-                else:
-                    packets = []
-                for reply in packets:
-                    if not isinstance(reply, StatusPacket) or reply.servo_id not in lengths or reply.servo_id in got:
-                        continue
-                    if reply.flags.ok and len(reply.params) != lengths[reply.servo_id]:
-                        self.counts["bad_replies"] += 1
-                        continue
-                    got[reply.servo_id] = reply
-                if decoder.crc_errors != crc_errors:
-                    self.counts["crc_errors"] += decoder.crc_errors - crc_errors
-                    self.last_error = f"{WHAT}: corrupted reply (CRC error)"
-                    crc_errors = decoder.crc_errors
-                    if len(got) < len(lengths) and not decoder.pending_bytes and not port.in_waiting:
-                        break  # the reply is lost: retry now rather than wait for the timeout
-                if not data and time.monotonic() >= deadline:
-                    break
-                if time.monotonic() >= deadline + self.timeout_s:
-                    break
-                others = len(lengths) - len(got) - (1 if decoder.pending_bytes else 0)
-                need = decoder.bytes_missing(_STATUS_MIN_BYTES) + _STATUS_MIN_BYTES * max(0, others)
-                need = max(need, port.in_waiting)
-            return got
-        except (serial.SerialException, OSError) as error:
-            raise DeviceError(f"{WHAT}: I/O on {port.port} failed: {error}", hint=NO_ANSWER_HINT) from error
 
 
 class LegatoGripper(Gripper):
@@ -327,7 +104,7 @@ class LegatoGripper(Gripper):
         self._watchdog_checked_s = clock()
         self._closed = False
         self._port: serial.SerialBase | None = None
-        self._bus: _Bus | None = None
+        self._bus: LegatoBus | None = None
         self._models: dict[int, int] = {}
         self._firmware: dict[int, int] = {}
         self._goal_current_units = 0
@@ -343,7 +120,7 @@ class LegatoGripper(Gripper):
         safe_exit.register(self)
         try:
             self._port = open_serial(settings.port, settings.baud, timeout_s=settings.timeout_s, what=WHAT)
-            self._bus = _Bus(self._port, settings.retries, settings.timeout_s)
+            self._bus = LegatoBus(self._port, settings.retries, settings.timeout_s)
             self._start()
         except BaseException:
             self.shutdown()
@@ -375,7 +152,7 @@ class LegatoGripper(Gripper):
 
     # ------------------------------------------------------------------------------------ bus access
 
-    def _need_bus(self) -> _Bus:
+    def _need_bus(self) -> LegatoBus:
         if self._closed or self._bus is None:
             raise DeviceError(f"{WHAT}: already shut down", hint="open the gripper again")
         return self._bus
@@ -713,13 +490,14 @@ class LegatoGripper(Gripper):
 
 
 def open_legato_gripper(
-    *, force_limit_n: float, clock: Callable[[], float] | None = None, **settings: Any
+    *, force_limit_n: float, clock: Callable[[], float] | None = None, where: str | None = None, **settings: Any
 ) -> LegatoGripper:
     """Open a LEGATO gripper from rig-file settings (see :class:`LegatoSettings`) and the rig's force limit in N.
 
     ``clock`` (seconds; default time.monotonic) is what the driver times silences against the Bus Watchdog with:
-    an emulated rig passes the clock its servo emulator runs on.
+    an emulated rig passes the clock its servo emulator runs on. ``where`` names the settings' source in an error
+    (a rig file's table; default "LEGATO gripper").
     """
     return LegatoGripper(
-        LegatoSettings.from_settings(settings), force_limit_n=force_limit_n, clock=clock or time.monotonic
+        LegatoSettings.from_settings(settings, where), force_limit_n=force_limit_n, clock=clock or time.monotonic
     )

@@ -18,13 +18,13 @@ is wanted (TOML writes ``10`` for ten newtons).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from forcepool.protocols.errors import ConfigurationError, ForcepoolError
 
-__all__ = ["FrozenModel", "describe_validation_error", "validate_model"]
+__all__ = ["FrozenModel", "ListAsTuple", "SettingsModel", "describe_validation_error", "in_range", "validate_model"]
 
 ModelT = TypeVar("ModelT", bound="FrozenModel")
 
@@ -90,4 +90,53 @@ def validate_model(model: type[ModelT], values: Mapping[str, Any], where: str,
     try:
         return model.model_validate(dict(values))
     except ValidationError as exc:
-        raise error(describe_validation_error(exc, where, model.known_keys(), noun)) from None
+        raise error(describe_validation_error(exc, where, model.known_keys(), noun), hint=_hint(exc)) from None
+
+
+def _hint(error: ValidationError) -> str | None:
+    """The hint of a ForcepoolError a model validator raised (pydantic keeps the exception in the error's context)."""
+    raised = error.errors(include_url=False)[0].get("ctx", {}).get("error")
+    return getattr(raised, "hint", None)
+
+
+#: For a tuple field that a TOML file gives as an array: the list becomes a tuple, its items still checked strictly.
+ListAsTuple = BeforeValidator(lambda value: tuple(value) if isinstance(value, list) else value)
+
+
+def in_range(default: Any, bounds: tuple[float, float, bool], **extra: Any) -> Any:
+    """A ``Field`` with ``default`` that accepts values within ``bounds``: ``(low, high, whether low itself is
+    allowed)``, high always allowed. For settings whose ranges are kept in one table beside the model."""
+    low, high, low_included = bounds
+    return Field(default, le=high, **({"ge": low} if low_included else {"gt": low}), **extra)
+
+
+class _RaisesConfigurationError(type(BaseModel)):  # type: ignore[misc]
+    """Building a settings model directly (``SimSettings(time_step_s=0)``) raises ConfigurationError, not pydantic's
+    ValidationError. On the metaclass, not in ``__init__``: pydantic would run a custom ``__init__`` inside
+    ``model_validate`` and nested models too, and wrap its error in another."""
+
+    def __call__(cls, *args: Any, **values: Any) -> Any:
+        try:
+            return super().__call__(*args, **values)
+        except ValidationError as exc:
+            raise ConfigurationError(describe_validation_error(exc, cls.what, cls.known_keys()),
+                                     hint=_hint(exc)) from None
+
+
+class SettingsModel(FrozenModel, metaclass=_RaisesConfigurationError):
+    """Base of every settings type: a :class:`FrozenModel` whose bad values raise :class:`ConfigurationError` with
+    the one line, also when it is built directly in Python (then ``where`` is the class's ``what``, such as
+    "LEGATO gripper"); :meth:`from_settings` takes the ``where`` of a file and table."""
+
+    what: ClassVar[str] = "settings"
+
+    @classmethod
+    def from_settings(cls: type[ModelT], settings: Mapping[str, Any], where: str | None = None) -> ModelT:
+        """The settings from a mapping (a rig file's table, a protocol file); a bad or unknown value is a
+        ConfigurationError naming ``where`` (default: the class's ``what``) and the field."""
+        return validate_model(cls, settings, where or getattr(cls, "what", cls.__name__))
+
+    def replace(self: ModelT, **changes: Any) -> ModelT:
+        """A copy with some fields changed, checked like the original (unknown names and bad values are errors)."""
+        values = {name: getattr(self, name) for name in type(self).model_fields}
+        return type(self).from_settings({**values, **changes})

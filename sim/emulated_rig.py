@@ -103,13 +103,13 @@ class EmulatedRig(Rig):
             self._closers.insert(0, self.servos.close)
             self.board = ForteBoardEmulator(seed=self.seed, mode="coupled")
             self._closers.insert(0, self.board.close)
-            self.gripper_settings = dataclasses.replace(geometry, port=self.servos.port)
+            self.gripper_settings = geometry.replace(port=self.servos.port)
             self.servos.start()
             self._write_present_state(0.0)
             self.gripper: LegatoGripper = open_legato_gripper(
                 force_limit_n=self.force_limit_n,
                 clock=self.clock.now_s,  # the servos' Bus Watchdog runs on simulated time too
-                **dataclasses.asdict(self.gripper_settings),
+                **self.gripper_settings.model_dump(),
             )
             self.tactile: ForteFingers = self._open_fingers()
         except BaseException:
