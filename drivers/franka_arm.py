@@ -22,22 +22,20 @@ errors, limits) stays latched: moves are refused until a person has looked and :
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import logging
 import math
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from forcepool.drivers import safe_exit
-from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Arm, DeviceInfo
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceFaultError
+from forcepool.protocols.validation import SettingsModel
 
 _log = logging.getLogger(__name__)
 
@@ -113,8 +111,7 @@ _FRANKY_ERROR_NAMES = (
 )
 
 
-@dataclass(frozen=True)
-class FrankaArmSettings:
+class FrankaArmSettings(SettingsModel):
     """How to open the Panda; the keys are those a rig file gives under the arm.
 
     host: the robot's FCI address (libfranka's examples use 172.16.0.2).
@@ -130,56 +127,35 @@ class FrankaArmSettings:
     max_auto_recoveries: how many automatic recoveries one session may make.
     """
 
-    host: str
-    max_speed_mm_s: float = 20.0
-    relative_dynamics_factor: float = 0.1
-    lower_torque_threshold_nm: float = 20.0
-    upper_torque_threshold_nm: float = 20.0
-    lower_force_threshold_n: float = 10.0
-    upper_force_threshold_n: float = 10.0
+    what: ClassVar[str] = "franka arm"
+
+    host: str = Field(min_length=1)
+    max_speed_mm_s: float = Field(20.0, gt=0)
+    relative_dynamics_factor: float = Field(0.1, gt=0, le=1)
+    lower_torque_threshold_nm: float = Field(20.0, gt=0)
+    upper_torque_threshold_nm: float = Field(20.0, gt=0)
+    lower_force_threshold_n: float = Field(10.0, gt=0)
+    upper_force_threshold_n: float = Field(10.0, gt=0)
     allow_loose_collision_thresholds: bool = False
     auto_recover: bool = True
-    max_auto_recoveries: int = 3
+    max_auto_recoveries: int = Field(3, ge=0)
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.host, str) or not self.host:
-            raise ConfigurationError(f"franka arm: host must be the robot's FCI address, got {self.host!r}")
-        for name in ("max_speed_mm_s", "relative_dynamics_factor", *self._threshold_names()):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ConfigurationError(f"franka arm: {name} must be a number, got {value!r}")
-            if value <= 0:
-                raise ConfigurationError(f"franka arm: {name} must be positive, got {value}")
-        if self.relative_dynamics_factor > 1:
-            raise ConfigurationError(
-                f"franka arm: relative_dynamics_factor must be at most 1, got {self.relative_dynamics_factor}"
-            )
+    @model_validator(mode="after")
+    def _check_thresholds(self) -> FrankaArmSettings:
         for kind, unit in (("torque", "nm"), ("force", "n")):
             lower = getattr(self, f"lower_{kind}_threshold_{unit}")
             upper = getattr(self, f"upper_{kind}_threshold_{unit}")
             if lower > upper:
-                raise ConfigurationError(
-                    f"franka arm: lower_{kind}_threshold_{unit} ({lower}) is above upper_{kind}_threshold_{unit} "
-                    f"({upper})"
-                )
+                raise ValueError(f"lower_{kind}_threshold_{unit} ({lower}) is above upper_{kind}_threshold_{unit} "
+                                 f"({upper})")
         loose = [name for name in self._threshold_names() if getattr(self, name) > LOOSE_THRESHOLD_LIMIT]
         if loose and not self.allow_loose_collision_thresholds:
             raise ConfigurationError(
-                f"franka arm: collision thresholds above {LOOSE_THRESHOLD_LIMIT:g} are too loose to stop a collision "
-                f"with the table or a person: {', '.join(f'{n} = {getattr(self, n)}' for n in loose)}",
+                f"collision thresholds above {LOOSE_THRESHOLD_LIMIT:g} are too loose to stop a collision with the "
+                f"table or a person: {', '.join(f'{n} = {getattr(self, n)}' for n in loose)}",
                 hint="lower them, or set allow_loose_collision_thresholds = true if you mean it",
             )
-        for name in ("allow_loose_collision_thresholds", "auto_recover"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigurationError(f"franka arm: {name} must be true or false, got {getattr(self, name)!r}")
-        if (
-            isinstance(self.max_auto_recoveries, bool)
-            or not isinstance(self.max_auto_recoveries, int)
-            or self.max_auto_recoveries < 0
-        ):
-            raise ConfigurationError(
-                f"franka arm: max_auto_recoveries must be 0 or more, got {self.max_auto_recoveries!r}"
-            )
+        return self
 
     @staticmethod
     def _threshold_names() -> tuple[str, ...]:
@@ -189,14 +165,6 @@ class FrankaArmSettings:
             "lower_force_threshold_n",
             "upper_force_threshold_n",
         )
-
-    @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> "FrankaArmSettings":
-        """Build the settings from a rig file's mapping; an unknown key is a ConfigurationError naming it."""
-        reject_unknown_settings(settings, (f.name for f in dataclasses.fields(cls)), "franka arm", "arm")
-        if "host" not in settings:
-            raise ConfigurationError("franka arm: host (the robot's FCI address, e.g. 172.16.0.2) is required")
-        return cls(**dict(settings))
 
 
 def import_franky() -> ModuleType:
@@ -570,6 +538,7 @@ class FrankaArm(Arm):
         self._robot = None
 
 
-def open_franka_arm(**settings: Any) -> FrankaArm:
-    """Open the Franka arm from a rig file's settings (see :class:`FrankaArmSettings` for the keys)."""
-    return FrankaArm(FrankaArmSettings.from_settings(settings))
+def open_franka_arm(*, where: str | None = None, **settings: Any) -> FrankaArm:
+    """Open the Franka arm from a rig file's settings (see :class:`FrankaArmSettings` for the keys); ``where``
+    names their source in an error (a rig file's table)."""
+    return FrankaArm(FrankaArmSettings.from_settings(settings, where))

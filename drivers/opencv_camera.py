@@ -16,21 +16,19 @@ at once rather than queue behind it.
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import logging
 import os
 import sys
-from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
 import cv2
 import numpy as np
+from pydantic import Field
 
-from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Camera, DeviceInfo
-from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceTimeoutError
+from forcepool.protocols.errors import DeviceError, DeviceTimeoutError
+from forcepool.protocols.validation import SettingsModel
 
 _log = logging.getLogger(__name__)
 
@@ -43,8 +41,7 @@ ASPECT_TOLERANCE = 0.01
 """How far (relative) the source's aspect ratio may differ from the requested one before it is refused."""
 
 
-@dataclass(frozen=True)
-class OpenCvCameraSettings:
+class OpenCvCameraSettings(SettingsModel):
     """How to open an OpenCV camera; the keys are those a rig file gives under the camera.
 
     source: a device index (0), a device path (/dev/video0), a video file path, or a stream URL (rtsp://...).
@@ -56,38 +53,14 @@ class OpenCvCameraSettings:
         end of the file is a DeviceError.
     """
 
-    source: int | str = 0
-    width_px: int = 640
-    height_px: int = 480
-    warmup_frames: int | None = None
-    frame_timeout_s: float = 2.0
+    what: ClassVar[str] = "opencv camera"
+
+    source: int | Annotated[str, Field(min_length=1)] = 0
+    width_px: int = Field(640, gt=0)
+    height_px: int = Field(480, gt=0)
+    warmup_frames: int | None = Field(None, ge=0)
+    frame_timeout_s: float = Field(2.0, gt=0)
     loop: bool = False
-
-    def __post_init__(self) -> None:
-        if isinstance(self.source, bool) or not isinstance(self.source, (int, str)) or self.source == "":
-            raise ConfigurationError(
-                f"opencv camera: source must be a device index, a path or a URL, got {self.source!r}"
-            )
-        for name in ("width_px", "height_px"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-                raise ConfigurationError(f"opencv camera: {name} must be a positive integer, got {value!r}")
-        if self.warmup_frames is not None and (
-            isinstance(self.warmup_frames, bool) or not isinstance(self.warmup_frames, int) or self.warmup_frames < 0
-        ):
-            raise ConfigurationError(f"opencv camera: warmup_frames must be 0 or more, got {self.warmup_frames!r}")
-        if isinstance(self.frame_timeout_s, bool) or not isinstance(self.frame_timeout_s, (int, float)):
-            raise ConfigurationError(f"opencv camera: frame_timeout_s must be a number, got {self.frame_timeout_s!r}")
-        if not self.frame_timeout_s > 0:
-            raise ConfigurationError(f"opencv camera: frame_timeout_s must be positive, got {self.frame_timeout_s}")
-        if not isinstance(self.loop, bool):
-            raise ConfigurationError(f"opencv camera: loop must be true or false, got {self.loop!r}")
-
-    @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> "OpenCvCameraSettings":
-        """Build the settings from a rig file's mapping; an unknown key is a ConfigurationError naming it."""
-        reject_unknown_settings(settings, (f.name for f in dataclasses.fields(cls)), "opencv camera", "camera")
-        return cls(**dict(settings))
 
 
 def _source_kind(source: int | str) -> str:
@@ -337,6 +310,7 @@ class OpenCvCamera(Camera):
         self._reader.shutdown(wait=False)
 
 
-def open_opencv_camera(**settings: Any) -> OpenCvCamera:
-    """Open an OpenCV camera from a rig file's settings (see :class:`OpenCvCameraSettings` for the keys)."""
-    return OpenCvCamera(OpenCvCameraSettings.from_settings(settings))
+def open_opencv_camera(*, where: str | None = None, **settings: Any) -> OpenCvCamera:
+    """Open an OpenCV camera from a rig file's settings (see :class:`OpenCvCameraSettings` for the keys); ``where``
+    names their source in an error (a rig file's table)."""
+    return OpenCvCamera(OpenCvCameraSettings.from_settings(settings, where))

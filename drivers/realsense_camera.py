@@ -15,20 +15,18 @@ Opening follows what helps in librealsense's issue tracker (#8735, #12097, #7526
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import logging
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field, field_validator
 
-from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.interfaces import Camera, DeviceInfo
 from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceTimeoutError
+from forcepool.protocols.validation import SettingsModel
 
 _log = logging.getLogger(__name__)
 
@@ -44,8 +42,7 @@ USB_LINK_HINT = (
 FRAME_TIMEOUT_HINT = "check the USB cable and port (USB 3); replug the camera, or raise frame_timeout_ms"
 
 
-@dataclass(frozen=True)
-class RealSenseCameraSettings:
+class RealSenseCameraSettings(SettingsModel):
     """How to open a RealSense camera; the keys are those a rig file gives under the camera.
 
     serial: the device's serial number, to pick one of several cameras (None: the first one found).
@@ -55,36 +52,21 @@ class RealSenseCameraSettings:
     reset_wait_s: how long to wait after a hardware reset for the device to come back before the one retry.
     """
 
-    serial: str | None = None
-    width_px: int = 640
-    height_px: int = 480
-    fps: int = 30
-    settle_frames: int = 30
-    frame_timeout_ms: int = 5000
-    reset_wait_s: float = 5.0
+    what: ClassVar[str] = "realsense camera"
 
-    def __post_init__(self) -> None:
-        if self.serial is not None and (not isinstance(self.serial, str) or not self.serial):
-            raise ConfigurationError(f"realsense camera: serial must be a non-empty string, got {self.serial!r}")
-        for name in ("width_px", "height_px", "fps", "frame_timeout_ms"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-                raise ConfigurationError(f"realsense camera: {name} must be a positive integer, got {value!r}")
-        if isinstance(self.settle_frames, bool) or not isinstance(self.settle_frames, int) or self.settle_frames < 0:
-            raise ConfigurationError(f"realsense camera: settle_frames must be 0 or more, got {self.settle_frames!r}")
-        if isinstance(self.reset_wait_s, bool) or not isinstance(self.reset_wait_s, (int, float)):
-            raise ConfigurationError(f"realsense camera: reset_wait_s must be a number, got {self.reset_wait_s!r}")
-        if self.reset_wait_s < 0:
-            raise ConfigurationError(f"realsense camera: reset_wait_s must be 0 or more, got {self.reset_wait_s}")
+    serial: str | None = Field(None, min_length=1)
+    width_px: int = Field(640, gt=0)
+    height_px: int = Field(480, gt=0)
+    fps: int = Field(30, gt=0)
+    settle_frames: int = Field(30, ge=0)
+    frame_timeout_ms: int = Field(5000, gt=0)
+    reset_wait_s: float = Field(5.0, ge=0)
 
+    @field_validator("serial", mode="before")
     @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> "RealSenseCameraSettings":
-        """Build the settings from a rig file's mapping; an unknown key is a ConfigurationError naming it."""
-        reject_unknown_settings(settings, (f.name for f in dataclasses.fields(cls)), "realsense camera", "camera")
-        values = dict(settings)
-        if isinstance(values.get("serial"), int) and not isinstance(values.get("serial"), bool):
-            values["serial"] = str(values["serial"])  # a TOML file may give the serial as a bare number
-        return cls(**values)
+    def _serial_as_text(cls, value: Any) -> Any:
+        """A TOML file may give the serial number as a bare number."""
+        return str(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
 def import_pyrealsense2() -> ModuleType:
@@ -314,6 +296,7 @@ class RealSenseCamera(Camera):
                 _log.warning("realsense %s: stopping the pipeline failed: %s", self._serial, error)
 
 
-def open_realsense_camera(**settings: Any) -> RealSenseCamera:
-    """Open a RealSense camera from a rig file's settings (see :class:`RealSenseCameraSettings` for the keys)."""
-    return RealSenseCamera(RealSenseCameraSettings.from_settings(settings))
+def open_realsense_camera(*, where: str | None = None, **settings: Any) -> RealSenseCamera:
+    """Open a RealSense camera from a rig file's settings (see :class:`RealSenseCameraSettings` for the keys);
+    ``where`` names their source in an error (a rig file's table)."""
+    return RealSenseCamera(RealSenseCameraSettings.from_settings(settings, where))
