@@ -7,17 +7,24 @@ their own without forking, through entry points (``name = "package.module:factor
 - ``forcepool.rigs``: whole rigs, called as ``factory(seed=..., force_limit_n=..., **settings)``, returning a Rig;
 - ``forcepool.grippers``, ``forcepool.tactile``, ``forcepool.cameras``, ``forcepool.arms``: single devices that a rig
   file names by ``backend``, called as ``factory(**settings)``; a gripper factory also gets ``force_limit_n=``.
+
+A factory that declares a ``where`` parameter is also told where its settings came from (``rig file bench.toml
+[gripper]``), for its errors; the others are called without it.
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import logging
 from importlib.metadata import entry_points
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
+
+from pydantic import Field
 
 from forcepool.drivers.interfaces import Device, Rig
 from forcepool.protocols.errors import ConfigurationError
+from forcepool.protocols.validation import SettingsModel
 
 _log = logging.getLogger(__name__)
 
@@ -83,32 +90,51 @@ def _load_factory(what: str, target: str) -> Callable[..., Any]:
         raise ConfigurationError(f"{what}: {module_name} has no factory {attribute!r}") from error
 
 
-def check_force_limit(force_limit_n: float) -> float:
-    """``force_limit_n`` as a float, or a ConfigurationError when it is not a positive number of newtons."""
+class _ForceLimit(SettingsModel):
+    """A force limit alone, in N: positive and finite."""
+
+    what: ClassVar[str] = "force limit"
+    force_limit_n: float = Field(gt=0)
+
+
+def check_force_limit(force_limit_n: float, where: str = "force limit") -> float:
+    """``force_limit_n`` as a float, or a ConfigurationError naming ``where`` when it is not a positive, finite
+    number of newtons."""
+    return _ForceLimit.from_settings({"force_limit_n": force_limit_n}, where).force_limit_n
+
+
+def _call_factory(factory: Callable[..., Any], where: str | None, **arguments: Any) -> Any:
+    """Call ``factory``, telling it ``where`` its settings came from when it declares that parameter."""
+    if where is not None and _takes_where(factory):
+        arguments["where"] = where
+    return factory(**arguments)
+
+
+def _takes_where(factory: Callable[..., Any]) -> bool:
     try:
-        value = float(force_limit_n)
-    except (TypeError, ValueError) as error:
-        raise ConfigurationError(f"force_limit_n must be a number of newtons, got {force_limit_n!r}") from error
-    if not value > 0 or value != value or value == float("inf"):
-        raise ConfigurationError(f"force_limit_n must be positive and finite, got {force_limit_n}")
-    return value
+        return "where" in inspect.signature(factory).parameters
+    except (TypeError, ValueError):  # a builtin or an object without a signature
+        return False
 
 
 def open_rig(
-    name: str = DEFAULT_RIG, *, seed: int = 0, force_limit_n: float = DEFAULT_FORCE_LIMIT_N, **settings: Any
+    name: str = DEFAULT_RIG, *, seed: int = 0, force_limit_n: float = DEFAULT_FORCE_LIMIT_N, where: str | None = None,
+    **settings: Any,
 ) -> Rig:
-    """Open the rig called ``name`` with a seed (for simulated noise) and a force limit in newtons."""
+    """Open the rig called ``name`` with a seed (for simulated noise) and a force limit in newtons; ``where`` names
+    the settings' source (a rig file's ``[settings]``) for the rig's errors."""
     rigs = available_rigs()
     if name not in rigs:
         raise ConfigurationError(f"unknown rig {name!r}; known rigs: {', '.join(sorted(rigs))} (or a rig file)")
     force_limit_n = check_force_limit(force_limit_n)
     factory = _load_factory(f"rig {name!r}", rigs[name])
     _log.debug("opening rig %s with %s", name, settings)
-    return factory(seed=seed, force_limit_n=force_limit_n, **settings)
+    return _call_factory(factory, where, seed=seed, force_limit_n=force_limit_n, **settings)
 
 
-def open_device(kind: str, backend: str, **settings: Any) -> Device:
-    """Open one device of ``kind`` through the backend called ``backend`` with its settings."""
+def open_device(kind: str, backend: str, *, where: str | None = None, **settings: Any) -> Device:
+    """Open one device of ``kind`` through the backend called ``backend`` with its settings; ``where`` names their
+    source (a rig file's table) for the backend's errors."""
     backends = available_backends(kind)
     if backend not in backends:
         raise ConfigurationError(
@@ -116,4 +142,4 @@ def open_device(kind: str, backend: str, **settings: Any) -> Device:
         )
     factory = _load_factory(f"{kind} backend {backend!r}", backends[backend])
     _log.debug("opening %s backend %s with %s", kind, backend, settings)
-    return factory(**settings)
+    return _call_factory(factory, where, **settings)

@@ -37,16 +37,43 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
+
+from pydantic import Field, model_validator
 
 from forcepool.drivers.hardware_rig import HardwareRig, close_quietly
 from forcepool.drivers.interfaces import Device, Rig
-from forcepool.drivers.registry import DEVICE_KINDS, check_force_limit, open_device, open_rig
+from forcepool.drivers.registry import DEVICE_KINDS, open_device, open_rig
 from forcepool.protocols.errors import ConfigurationError
+from forcepool.protocols.validation import SettingsModel, validate_model
 
 # Settings that name a file: a relative path in a rig file is relative to the rig file's folder.
 PATH_SETTINGS = frozenset({"calibration"})
-_TOP_LEVEL = frozenset({"name", "rig", "force_limit_n", "control_period_s", "settings", *DEVICE_KINDS})
+
+
+class RigFileTable(SettingsModel):
+    """The top level of a rig file: a name, the force limit in N, the control period in s, and either a registered
+    ``rig`` with its ``[settings]`` or one table per device kind (each checked by :func:`_device_spec`, its
+    settings by the backend)."""
+
+    what: ClassVar[str] = "rig file"
+
+    name: str | None = None
+    rig: str | None = Field(None, min_length=1)
+    force_limit_n: float | None = Field(None, gt=0)
+    control_period_s: float = Field(0.002, gt=0)
+    settings: dict[str, Any] = Field(default_factory=dict)
+    gripper: Any = None
+    tactile: Any = None
+    camera: Any = None
+    arm: Any = None
+
+    @model_validator(mode="after")
+    def _rig_or_devices(self) -> RigFileTable:
+        present = [kind for kind in DEVICE_KINDS if getattr(self, kind) is not None]
+        if self.rig is not None and present:
+            raise ValueError(f"give either rig = NAME or device tables, not both (found [{present[0]}])")
+        return self
 
 
 @dataclass(frozen=True)
@@ -56,6 +83,7 @@ class DeviceSpec:
     kind: str
     backend: str
     settings: dict[str, Any] = field(default_factory=dict)
+    where: str | None = None  # the file and table the settings came from, for the backend's errors
 
 
 @dataclass(frozen=True)
@@ -96,37 +124,17 @@ def load_rig_file(path: Path) -> RigSpec:
         raise ConfigurationError(f"rig file {path}: cannot read it: {error}") from error
     except tomllib.TOMLDecodeError as error:
         raise ConfigurationError(f"rig file {path}: not valid TOML: {error}") from error
-    unknown = sorted(set(data) - _TOP_LEVEL)
-    if unknown:
-        raise ConfigurationError(
-            f"rig file {path}: unknown field {unknown[0]!r}; known fields: {', '.join(sorted(_TOP_LEVEL))}"
-        )
-    name = str(data.get("name", path.stem))
-    force_limit_n = None
-    if "force_limit_n" in data:
-        try:
-            force_limit_n = check_force_limit(data["force_limit_n"])
-        except ConfigurationError as error:
-            raise ConfigurationError(f"rig file {path}: {error}") from error
-    period_s = data.get("control_period_s", 0.002)
-    if not isinstance(period_s, (int, float)) or not period_s > 0:
-        raise ConfigurationError(f"rig file {path}: control_period_s must be a positive number of seconds")
-    if "rig" in data:
-        present = [kind for kind in DEVICE_KINDS if kind in data]
-        if present:
-            raise ConfigurationError(
-                f"rig file {path}: give either rig = NAME or device tables, not both (found [{present[0]}])"
-            )
-        settings = data.get("settings", {})
-        if not isinstance(settings, dict):
-            raise ConfigurationError(f"rig file {path}: [settings] must be a table")
+    top = validate_model(RigFileTable, data, f"rig file {path}", noun="field")
+    name = top.name if top.name is not None else path.stem
+    if top.rig is not None:
         return RigSpec(
-            name=name, source=str(path), registered=str(data["rig"]), settings=settings,
-            force_limit_n=force_limit_n, control_period_s=float(period_s),
+            name=name, source=str(path), registered=top.rig, settings=top.settings,
+            force_limit_n=top.force_limit_n, control_period_s=top.control_period_s,
         )
     devices = tuple(_device_spec(path, data, kind) for kind in DEVICE_KINDS)
     return RigSpec(
-        name=name, source=str(path), devices=devices, force_limit_n=force_limit_n, control_period_s=float(period_s)
+        name=name, source=str(path), devices=devices, force_limit_n=top.force_limit_n,
+        control_period_s=top.control_period_s,
     )
 
 
@@ -139,7 +147,7 @@ def _device_spec(path: Path, data: dict[str, Any], kind: str) -> DeviceSpec:
     settings = {key: value for key, value in table.items() if key != "backend"}
     for key in PATH_SETTINGS & set(settings):
         settings[key] = str((path.parent / str(settings[key])).resolve())
-    return DeviceSpec(kind=kind, backend=table["backend"], settings=settings)
+    return DeviceSpec(kind=kind, backend=table["backend"], settings=settings, where=f"rig file {path} [{kind}]")
 
 
 def open_device_from_spec(spec: DeviceSpec, force_limit_n: float) -> Device:
@@ -147,13 +155,14 @@ def open_device_from_spec(spec: DeviceSpec, force_limit_n: float) -> Device:
     settings = dict(spec.settings)
     if spec.kind == "gripper":
         settings["force_limit_n"] = force_limit_n
-    return open_device(spec.kind, spec.backend, **settings)
+    return open_device(spec.kind, spec.backend, where=spec.where, **settings)
 
 
 def open_rig_spec(spec: RigSpec, *, seed: int = 0, force_limit_n: float) -> Rig:
     """Open what a RigSpec names with the force limit in N (already resolved from the command line and the file)."""
     if spec.registered is not None:
-        return open_rig(spec.registered, seed=seed, force_limit_n=force_limit_n, **spec.settings)
+        where = f"rig file {spec.source} [settings]" if spec.source is not None else None
+        return open_rig(spec.registered, seed=seed, force_limit_n=force_limit_n, where=where, **spec.settings)
     opened: list[Device] = []
     try:
         for device_spec in spec.devices:

@@ -195,7 +195,7 @@ def test_a_rig_file_can_name_a_registered_rig_with_settings(tmp_path: Path) -> N
     [
         ("[gripper\n", "not valid TOML"),
         ('colour = "red"\n', "unknown field 'colour'"),
-        ('force_limit_n = -1\n[gripper]\nbackend = "x"\n', "force_limit_n must be positive"),
+        ('force_limit_n = -1\n[gripper]\nbackend = "x"\n', "force_limit_n = -1: must be greater than 0"),
         ('[gripper]\nbackend = "legato"\n', r"no \[tactile\] table"),
         ('[gripper]\nport = "/dev/ttyUSB0"\n', "needs backend"),
         ('rig = "sim"\n[gripper]\nbackend = "legato"\n', "either rig = NAME or device tables"),
