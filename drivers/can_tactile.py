@@ -28,17 +28,16 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import can
+from pydantic import Field
 
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import DeviceInfo
-from forcepool.drivers.tactile_pipeline import PipelineSettings
 from forcepool.drivers.tactile_stream import StreamingTactileSensor, StreamSettings, calibration_argument
 from forcepool.protocols.can_tactile import CanFrameLayout, CanTactileDecoder, FrameVerdict
-from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.protocols.errors import DeviceError
 
 _log = logging.getLogger(__name__)
 
@@ -52,50 +51,20 @@ RECEIVE_TIMEOUT_S = 0.02
 CAN_ERR_BUSOFF = 0x40  # SocketCAN error class bit in an error frame's id
 
 
-@dataclass(frozen=True)
-class CanTactileSettings(StreamSettings):
-    """The keys of the ``[tactile]`` table with ``backend = "can"`` (see the module docstring)."""
+class CanTactileSettings(StreamSettings, CanFrameLayout):
+    """The keys of the ``[tactile]`` table with ``backend = "can"`` (see the module docstring): those of
+    :class:`StreamSettings`, the frame layout's (:class:`CanFrameLayout`), and the bus's: interface and channel
+    (python-can's names), bitrate (None: the interface's own)."""
 
     what: ClassVar[str] = WHAT
     interface: str = "socketcan"
-    channel: str = "can0"
-    bitrate: int | None = None
-    arbitration_ids: tuple[int, ...] = (0x100, 0x101)
-    channel_order: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
-    value_bytes: int = 2
-    signed: bool = False
-    byte_order: str = "little"
-    scale: float = 1.0
-    offset: float = 0.0
-    calibration: str | None = None
-    stale_timeout_s: float = 0.1
-    open_timeout_s: float = 3.0
-    pipeline: PipelineSettings = field(default_factory=PipelineSettings)
-
-    def __post_init__(self) -> None:
-        try:
-            layout = CanFrameLayout(self.arbitration_ids, self.channel_order, self.value_bytes, self.signed,
-                                    self.byte_order, self.scale, self.offset)
-        except ConfigurationError as error:
-            raise ConfigurationError(f"{WHAT}: {error}") from None
-        object.__setattr__(self, "arbitration_ids", layout.arbitration_ids)
-        object.__setattr__(self, "channel_order", layout.channel_order)
-
-        def bad(name: str, why: str) -> ConfigurationError:
-            return ConfigurationError(f"{WHAT}: {name} = {getattr(self, name)!r}: {why}")
-
-        if not isinstance(self.interface, str) or not isinstance(self.channel, (str, int)):
-            raise ConfigurationError(f"{WHAT}: interface and channel must be names")
-        for name in ("stale_timeout_s", "open_timeout_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
-                raise bad(name, "must be a positive number of seconds")
+    channel: str | int = "can0"
+    bitrate: int | None = Field(None, gt=0)
 
     @property
     def layout(self) -> CanFrameLayout:
         """The frame layout these settings describe."""
-        return CanFrameLayout(self.arbitration_ids, self.channel_order, self.value_bytes, self.signed, self.byte_order,
-                              self.scale, self.offset)
+        return CanFrameLayout(**{name: getattr(self, name) for name in CanFrameLayout.model_fields})
 
     def encode(self, channels: Any) -> list[can.Message]:
         """The frames of one sample of six raw channel values (for tests and emulators)."""
@@ -190,12 +159,14 @@ def open_can_tactile(
     *,
     clock: Callable[[], float] | None = None,
     calibration: FingerCalibration | None = None,
+    where: str | None = None,
     **settings: Any,
 ) -> CanTactile:
     """Open CAN tactile fingers from rig-file settings (see :class:`CanTactileSettings`).
 
     ``clock`` timestamps the samples (default time.monotonic); ``calibration`` may be given as a FingerCalibration
-    object, or (as the registry passes the rig file's setting) a path.
+    object, or (as the registry passes the rig file's setting) a path. ``where`` names the settings' source in an
+    error (a rig file's table).
     """
     calibration = calibration_argument(calibration, settings)
-    return CanTactile(CanTactileSettings.from_settings(settings), clock=clock, calibration=calibration)
+    return CanTactile(CanTactileSettings.from_settings(settings, where), clock=clock, calibration=calibration)

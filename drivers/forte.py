@@ -23,17 +23,16 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import serial
+from pydantic import Field
 
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import DeviceInfo
 from forcepool.drivers.serial_port import open_serial
-from forcepool.drivers.tactile_pipeline import PipelineSettings
 from forcepool.drivers.tactile_stream import StreamingTactileSensor, StreamSettings, calibration_argument
-from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.protocols.errors import DeviceError
 from forcepool.protocols.forte import ForteLineParser
 
 _log = logging.getLogger(__name__)
@@ -51,37 +50,17 @@ READ_TIMEOUT_S = 0.02
 READ_CHUNK_BYTES = 4096
 
 
-@dataclass(frozen=True)
 class ForteSettings(StreamSettings):
-    """The keys of the ``[tactile]`` table with ``backend = "forte"``.
+    """The keys of the ``[tactile]`` table with ``backend = "forte"``: those of :class:`StreamSettings` and
 
     port: a pyserial URL (``/dev/serial/by-id/...`` recommended; an emulator's ``/dev/pts/N``). baud: nominal on
-    the ESP32's native USB (2 000 000). rtscts: hardware flow control. calibration: the path of the calibration
-    file (already resolved against the rig file), or None for raw channel sums. stale_timeout_s: how long without
-    a valid line before read() raises. open_timeout_s: how long open waits for the first valid line. pipeline:
-    the pipeline and slip detector settings (given flat: ``smoothing``, ``slip_threshold``, ...).
+    the ESP32's native USB (2 000 000). rtscts: hardware flow control.
     """
 
     what: ClassVar[str] = WHAT
-    port: str
-    baud: int = 2_000_000
+    port: str = Field(min_length=1)
+    baud: int = Field(2_000_000, gt=0)
     rtscts: bool = True
-    calibration: str | None = None
-    stale_timeout_s: float = 0.1
-    open_timeout_s: float = 3.0
-    pipeline: PipelineSettings = field(default_factory=PipelineSettings)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.port, str) or not self.port:
-            raise ConfigurationError(f"{WHAT}: port must be a device path or pyserial URL, got {self.port!r}")
-        if not isinstance(self.baud, int) or isinstance(self.baud, bool) or self.baud <= 0:
-            raise ConfigurationError(f"{WHAT}: baud must be a positive whole number, got {self.baud!r}")
-        if not isinstance(self.rtscts, bool):
-            raise ConfigurationError(f"{WHAT}: rtscts must be true or false, got {self.rtscts!r}")
-        for name in ("stale_timeout_s", "open_timeout_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
-                raise ConfigurationError(f"{WHAT}: {name} must be a positive number of seconds, got {value!r}")
 
 
 class ForteFingers(StreamingTactileSensor):
@@ -164,13 +143,14 @@ def open_forte_fingers(
     *,
     clock: Callable[[], float] | None = None,
     calibration: FingerCalibration | None = None,
+    where: str | None = None,
     **settings: Any,
 ) -> ForteFingers:
     """Open FORTE fingers from rig-file settings (see :class:`ForteSettings`).
 
     ``clock`` timestamps the samples (default time.monotonic; the emulated rig passes its simulated clock);
     ``calibration`` may be given as a FingerCalibration object, or (as the registry passes the rig file's setting)
-    a path.
+    a path. ``where`` names the settings' source in an error (a rig file's table).
     """
     calibration = calibration_argument(calibration, settings)
-    return ForteFingers(ForteSettings.from_settings(settings), clock=clock, calibration=calibration)
+    return ForteFingers(ForteSettings.from_settings(settings, where), clock=clock, calibration=calibration)

@@ -16,114 +16,70 @@ Not thread-safe: a driver feeds it from its reader thread and reads it from the 
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Sequence
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
+from pydantic import Field, model_validator
 from scipy.signal import get_window
 
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.protocols.validation import ListAsTuple, SettingsModel
 
 _log = logging.getLogger(__name__)
 
 CHANNELS = 6
 
 
-@dataclass(frozen=True)
-class PipelineSettings:
+class PipelineSettings(SettingsModel):
     """Every knob of the pipeline. The slip detector's defaults are those of the FORTE reference code
     (merge-lab/FORTE, forte/runtime/force_and_slip.py), which was tuned on the real fingers."""
 
-    sample_rate_hz: float = 2000.0
-    zero_window_s: float = 0.25
-    median_samples: int = 11
-    smoothing: str = "none"
+    what: ClassVar[str] = "tactile pipeline"
+
+    sample_rate_hz: float = Field(2000.0, gt=0)
+    zero_window_s: float = Field(0.25, gt=0)
+    median_samples: int = Field(11, ge=1)
+    smoothing: Literal["none", "kalman"] = "none"
     # Kalman smoothing: the measurement noise of one finger force (N, one sigma) and the white-acceleration
     # process noise (N/s^2, spectral density); see _ForceSmoother.
-    kalman_measurement_noise_n: float = 0.01
-    kalman_process_noise_n_s2: float = 2000.0
+    kalman_measurement_noise_n: float = Field(0.01, gt=0)
+    kalman_process_noise_n_s2: float = Field(2000.0, gt=0)
     # Slip detector (FORTE): every slip_period_s, per channel, a Hann-window Welch spectrum of the last
     # slip_window_samples; max dB within the band into a slip_history-deep history; its variance counts only when
     # every step rose by more than slip_rise_db; per-finger average; both zeroed below slip_finger_min; slip above
     # slip_threshold.
-    slip_period_s: float = 0.002
-    slip_window_samples: int = 400
-    slip_band_hz: tuple[float, float] = (10.0, 50.0)
-    slip_history: int = 15
+    slip_period_s: float = Field(0.002, gt=0)
+    slip_window_samples: int = Field(400, ge=16)
+    slip_band_hz: Annotated[tuple[float, float], ListAsTuple] = (10.0, 50.0)
+    slip_history: int = Field(15, ge=2)
     slip_rise_db: float = 0.1
     slip_finger_min: float = 0.6
-    slip_threshold: float = 2.0
+    slip_threshold: float = Field(2.0, gt=0)
     # How each Welch segment is detrended before its spectrum: "constant" (FORTE's, the mean), "linear", or
     # "median" (minus a running median of slip_detrend_samples; the default, see SlipDetector for why).
-    slip_detrend: str = "median"
-    slip_detrend_samples: int = 101
+    slip_detrend: Literal["constant", "linear", "median"] = "median"
+    slip_detrend_samples: int = Field(101, ge=3)
     touch_rise: float = 0.01
-    touch_samples: int = 200
+    touch_samples: int = Field(200, ge=1)
 
-    def __post_init__(self) -> None:
-        if self.smoothing not in ("none", "kalman"):
-            raise ConfigurationError(f"smoothing must be 'none' or 'kalman', got {self.smoothing!r}")
-        if self.slip_detrend not in ("constant", "linear", "median"):
-            raise ConfigurationError(
-                f"slip_detrend must be 'constant', 'linear' or 'median', got {self.slip_detrend!r}"
-            )
-        positive = (
-            "sample_rate_hz",
-            "zero_window_s",
-            "slip_period_s",
-            "kalman_measurement_noise_n",
-            "kalman_process_noise_n_s2",
-            "slip_threshold",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
-                raise ConfigurationError(f"{name} must be a positive number, got {value!r}")
-        for name, low in (
-            ("median_samples", 1),
-            ("slip_window_samples", 16),
-            ("slip_history", 2),
-            ("slip_detrend_samples", 3),
-            ("touch_samples", 1),
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ConfigurationError(f"{name} must be a whole number >= {low}, got {value!r}")
+    @model_validator(mode="after")
+    def _check_band_and_period(self) -> PipelineSettings:
         low, high = self.slip_band_hz
         if not 0 <= low < high <= self.sample_rate_hz / 2:
-            raise ConfigurationError(
-                f"slip_band_hz must be (low, high) with 0 <= low < high <= {self.sample_rate_hz / 2}, got "
-                f"{self.slip_band_hz!r}"
-            )
+            raise ValueError(f"slip_band_hz = {self.slip_band_hz!r}: must be (low, high) with 0 <= low < high <= "
+                             f"{self.sample_rate_hz / 2} (half of sample_rate_hz)")
         if round(self.slip_period_s * self.sample_rate_hz) < 1:
-            raise ConfigurationError("slip_period_s must be at least one sample long")
+            raise ValueError(f"slip_period_s = {self.slip_period_s}: must be at least one sample long")
+        return self
 
     @property
     def slip_step_samples(self) -> int:
         """How many samples make one slip-detector step (4 at 2 kHz and 2 ms)."""
         return max(1, round(self.slip_period_s * self.sample_rate_hz))
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        """The names of the settings."""
-        return tuple(f.name for f in dataclasses.fields(cls))
-
-    @classmethod
-    def from_mapping(cls, settings: Mapping[str, Any]) -> "PipelineSettings":
-        """Settings by name (only known names; a list for slip_band_hz is fine)."""
-        values = dict(settings)
-        if "slip_band_hz" in values:
-            band = values["slip_band_hz"]
-            try:
-                values["slip_band_hz"] = (float(band[0]), float(band[1]))
-            except (TypeError, ValueError, IndexError):
-                raise ConfigurationError(f"slip_band_hz must be two numbers (low, high) in Hz, got {band!r}") from None
-        return cls(**values)
 
 
 class _Ring:

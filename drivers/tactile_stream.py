@@ -1,47 +1,49 @@
 """The base of the streaming tactile drivers (FORTE over serial, pressure channels over CAN): a reader thread that
-feeds each raw sample to the finger pipeline (:mod:`forcepool.drivers.tactile_pipeline`), the settings both share
-and their parsing from a rig-file table, the calibration file, and the stall and error handling of a live stream.
+feeds each raw sample to the finger pipeline (:mod:`forcepool.drivers.tactile_pipeline`), the settings both share,
+the calibration file, and the stall and error handling of a live stream.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field
 
-from forcepool.drivers.device_settings import reject_unknown_settings
 from forcepool.drivers.finger_calibration import FingerCalibration
 from forcepool.drivers.interfaces import TactileReading, TactileSensor
 from forcepool.drivers.tactile_pipeline import PipelineSettings, TactilePipeline
-from forcepool.protocols.errors import ConfigurationError, DeviceError, DeviceTimeoutError
+from forcepool.protocols.errors import DeviceError, DeviceTimeoutError
 
 _log = logging.getLogger(__name__)
 
 
-class StreamSettings:
-    """What the settings of both streaming tactile drivers share: their keys and their parsing from a rig-file
-    table (their own fields, and the pipeline's by name). A subclass is a dataclass with a ``pipeline`` field and a
-    ``what`` class attribute naming the device."""
+class StreamSettings(PipelineSettings):
+    """What the settings of both streaming tactile drivers share: the pipeline's settings (given flat in the
+    ``[tactile]`` table: ``smoothing``, ``slip_threshold``, ...), the calibration file, and the stream's timeouts.
+    A subclass adds its transport's fields and a ``what`` naming the device.
+
+    calibration: the path of the calibration file (already resolved against the rig file), or None for raw channel
+    sums. stale_timeout_s: how long without a valid sample before read() raises. open_timeout_s: how long open
+    waits for the first valid sample.
+    """
 
     what: ClassVar[str] = "tactile sensor"
 
-    @classmethod
-    def known_keys(cls) -> tuple[str, ...]:
-        """Every key a ``[tactile]`` table may set for this backend."""
-        own = tuple(f.name for f in dataclasses.fields(cls) if f.name != "pipeline")  # type: ignore[arg-type]
-        return own + PipelineSettings.field_names()
+    calibration: str | None = None
+    stale_timeout_s: float = Field(0.1, gt=0)
+    open_timeout_s: float = Field(3.0, gt=0)
 
-    @classmethod
-    def from_settings(cls, settings: Mapping[str, Any]) -> Any:
-        """Settings from a mapping (a rig file's table); an unknown key or a bad value is a ConfigurationError."""
-        return settings_from_mapping(cls, settings, cls.what)
+    @property
+    def pipeline(self) -> PipelineSettings:
+        """The pipeline's own settings out of these."""
+        return PipelineSettings(**{name: getattr(self, name) for name in PipelineSettings.model_fields})
 
 
 def calibration_argument(
@@ -53,30 +55,6 @@ def calibration_argument(
         settings["calibration"] = os.fspath(calibration)
         return None
     return calibration
-
-
-def settings_from_mapping(cls: Any, settings: Mapping[str, Any], what: str) -> Any:
-    """A driver's settings dataclass from a flat mapping: its own fields, and the pipeline's by their names.
-
-    ``cls`` has ``known_keys()`` and a ``pipeline`` field; an unknown key is a ConfigurationError naming it and
-    listing the known ones.
-    """
-    reject_unknown_settings(settings, cls.known_keys(), what, "tactile")
-    pipeline_names = set(PipelineSettings.field_names())
-    own = {key: value for key, value in settings.items() if key not in pipeline_names}
-    flat = {key: value for key, value in settings.items() if key in pipeline_names}
-    try:
-        pipeline = PipelineSettings.from_mapping(flat)
-    except ConfigurationError as error:
-        raise ConfigurationError(f"{what}: {error}", hint=error.hint) from None
-    except TypeError as error:
-        raise ConfigurationError(f"{what}: {error}") from None
-    if "calibration" in own and own["calibration"] is not None:
-        own["calibration"] = str(own["calibration"])
-    try:
-        return cls(**own, pipeline=pipeline)
-    except TypeError as error:
-        raise ConfigurationError(f"{what}: {error}") from None
 
 
 def resolve_calibration(path: str | None, calibration: FingerCalibration | None, what: str) -> FingerCalibration:

@@ -11,64 +11,56 @@ The bus itself (python-can, error frames, bus-off) is the driver's, in forcepool
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
+from pydantic import Field, field_validator
 
-from forcepool.protocols.errors import ConfigurationError
+from forcepool.protocols.validation import ListAsTuple, SettingsModel
 
 __all__ = ["CHANNELS", "CanFrameLayout", "CanTactileDecoder", "FrameVerdict"]
 
 CHANNELS = 6
-#: CAN FD's largest data field, in bytes.
-MAX_FRAME_BYTES = 64
 #: The largest extended (29-bit) arbitration id, plus one.
 ID_LIMIT = 2**29
 
 
-@dataclass(frozen=True)
-class CanFrameLayout:
+class CanFrameLayout(SettingsModel):
     """How one sample's six channels are laid out over frames (see the module docstring). A bad layout is a
-    ConfigurationError naming the field."""
+    ConfigurationError naming the field. (At most 6 channels of 4 bytes share a frame, so every layout fits the
+    8 bytes of classic CAN or the 64 of CAN FD.)"""
 
-    arbitration_ids: tuple[int, ...] = (0x100, 0x101)
-    channel_order: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
-    value_bytes: int = 2
+    what: ClassVar[str] = "CAN frame layout"
+
+    arbitration_ids: Annotated[tuple[Annotated[int, Field(ge=0, lt=ID_LIMIT)], ...], ListAsTuple] = (0x100, 0x101)
+    channel_order: Annotated[tuple[int, ...], ListAsTuple] = (1, 2, 3, 4, 5, 6)
+    value_bytes: Literal[1, 2, 4] = 2
     signed: bool = False
-    byte_order: str = "little"
+    byte_order: Literal["little", "big"] = "little"
     scale: float = 1.0
     offset: float = 0.0
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "arbitration_ids", tuple(self.arbitration_ids))
-        object.__setattr__(self, "channel_order", tuple(self.channel_order))
-        ids = self.arbitration_ids
-        if not ids or any(not isinstance(i, int) or isinstance(i, bool) or not 0 <= i < ID_LIMIT for i in ids):
-            raise self._bad("arbitration_ids", "must be a list of CAN ids (0 .. 2^29 - 1)")
-        if len(set(ids)) != len(ids) or CHANNELS % len(ids):
-            raise self._bad("arbitration_ids", "must be distinct, 1, 2, 3 or 6 of them (one per group of channels)")
-        if sorted(self.channel_order) != list(range(1, CHANNELS + 1)):
-            raise self._bad("channel_order", "must list channels 1..6 once each, in the order the frames carry them")
-        if self.value_bytes not in (1, 2, 4):
-            raise self._bad("value_bytes", "must be 1, 2 or 4")
-        if self.frame_bytes > MAX_FRAME_BYTES:
-            raise self._bad("value_bytes", f"{self.frame_bytes} bytes per frame do not fit a CAN FD frame")
-        if self.byte_order not in ("little", "big"):
-            raise self._bad("byte_order", "must be 'little' or 'big'")
-        if not isinstance(self.signed, bool):
-            raise self._bad("signed", "must be true or false")
-        for name in ("scale", "offset"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)):
-                raise self._bad(name, "must be a finite number")
-        if self.scale == 0:
-            raise self._bad("scale", "must not be 0")
+    @field_validator("arbitration_ids")
+    @classmethod
+    def _one_id_per_group(cls, ids: tuple[int, ...]) -> tuple[int, ...]:
+        if not ids or len(set(ids)) != len(ids) or CHANNELS % len(ids):
+            raise ValueError("must be distinct, 1, 2, 3 or 6 of them (one per group of channels)")
+        return ids
 
-    def _bad(self, name: str, why: str) -> ConfigurationError:
-        return ConfigurationError(f"{name} = {getattr(self, name)!r}: {why}")
+    @field_validator("channel_order")
+    @classmethod
+    def _each_channel_once(cls, order: tuple[int, ...]) -> tuple[int, ...]:
+        if sorted(order) != list(range(1, CHANNELS + 1)):
+            raise ValueError("must list channels 1..6 once each, in the order the frames carry them")
+        return order
+
+    @field_validator("scale")
+    @classmethod
+    def _nonzero_scale(cls, scale: float) -> float:
+        if scale == 0:
+            raise ValueError("must not be 0")
+        return scale
 
     @property
     def channels_per_frame(self) -> int:

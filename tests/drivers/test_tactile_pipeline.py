@@ -147,7 +147,7 @@ def test_bad_settings():
     with pytest.raises(ConfigurationError, match="slip_band_hz"):
         PipelineSettings(slip_band_hz=(50.0, 10.0))
     with pytest.raises(ConfigurationError, match="slip_detrend"):
-        PipelineSettings.from_mapping({"slip_detrend": "cubic"})
+        PipelineSettings.from_settings({"slip_detrend": "cubic"})
 
 
 def test_kalman_smoothing_tradeoff():

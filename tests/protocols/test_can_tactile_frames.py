@@ -47,5 +47,5 @@ def test_frames_that_cannot_make_a_sample_are_dropped_or_not_ours() -> None:
                                               ("channel_order", (1, 2, 3, 4, 5, 5)), ("value_bytes", 3),
                                               ("byte_order", "middle"), ("scale", 0.0), ("offset", float("nan"))])
 def test_a_bad_layout_names_its_field(field: str, value: object) -> None:
-    with pytest.raises(ConfigurationError, match=f"^{field} = "):
+    with pytest.raises(ConfigurationError, match=f"^CAN frame layout: {field} = "):
         CanFrameLayout(**{field: value})  # type: ignore[arg-type]
