@@ -27,7 +27,7 @@ or a built-in (or entry-point) rig with settings of its own::
     rig = "emulated"
     force_limit_n = 10.0
     [settings]
-    servo_fault = "none"
+    pad_friction = 0.8
 
 ``--rig`` on the command line takes a rig name or the path of such a file.
 """

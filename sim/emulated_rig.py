@@ -20,7 +20,6 @@ have no wire protocol worth emulating here and are the sim backends.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import threading
@@ -85,8 +84,7 @@ class EmulatedRig(Rig):
         self.force_limit_n = float(force_limit_n)
         geometry = EMULATED_GRIPPER
         # The world's gripper range is the linkage's: open at the open angle, closed at the minimum angle.
-        self.settings = dataclasses.replace(
-            settings or SimSettings(),
+        self.settings = (settings or SimSettings()).replace(
             open_gap_mm=geometry.gap_mm(math.radians(geometry.open_angle_deg)),
             min_gap_mm=geometry.gap_mm(math.radians(geometry.min_angle_deg)),
             force_noise_n=0.0,  # the noise is the FORTE board's, on its pressure channels
@@ -215,6 +213,9 @@ class EmulatedRig(Rig):
                 _log.error("closing the emulated rig: %s", error)
 
 
-def open_emulated_rig(seed: int = 0, force_limit_n: float = 10.0, **settings: Any) -> EmulatedRig:
-    """Open the emulated rig with a noise seed, a force limit in N and SimSettings field overrides."""
-    return EmulatedRig(SimSettings.from_overrides(**settings), seed=seed, force_limit_n=force_limit_n)
+def open_emulated_rig(
+    seed: int = 0, force_limit_n: float = 10.0, where: str | None = None, **settings: Any
+) -> EmulatedRig:
+    """Open the emulated rig with a noise seed, a force limit in N and SimSettings field overrides; a bad one is a
+    ConfigurationError naming ``where`` (a rig file's ``[settings]``; default "sim settings") and the setting."""
+    return EmulatedRig(SimSettings.from_settings(settings, where), seed=seed, force_limit_n=force_limit_n)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from forcepool.drivers.interfaces import PhysicalObject, Rig
@@ -37,7 +36,7 @@ class SimRig(Rig):
         """The rig, its devices, the seed and every sim setting."""
         description = super().describe()
         description["seed"] = self.seed
-        description["settings"] = dataclasses.asdict(self.settings)
+        description["settings"] = self.settings.model_dump()
         return description
 
     def shutdown(self) -> None:
@@ -48,10 +47,10 @@ class SimRig(Rig):
             self.world.close()
 
 
-def open_sim_rig(seed: int = 0, force_limit_n: float = 10.0, **settings: Any) -> SimRig:
+def open_sim_rig(seed: int = 0, force_limit_n: float = 10.0, where: str | None = None, **settings: Any) -> SimRig:
     """Open the simulated rig with a noise seed, a force limit in N and SimSettings field overrides.
 
-    An unknown setting is a ConfigurationError that names it and lists the known ones; so is a force limit that
-    is not positive (checked by the world).
+    An unknown setting or a bad value is a ConfigurationError that names ``where`` (a rig file's ``[settings]``;
+    default "sim settings") and the setting; so is a force limit that is not positive (checked by the world).
     """
-    return SimRig(SimSettings.from_overrides(**settings), seed=seed, force_limit_n=force_limit_n)
+    return SimRig(SimSettings.from_settings(settings, where), seed=seed, force_limit_n=force_limit_n)

@@ -1,4 +1,4 @@
-"""Every knob of the simulated rig, with its default, in one frozen dataclass.
+"""Every knob of the simulated rig, with its default and its physical range, in one frozen settings model.
 
 Units live in the names: ``_s`` seconds, ``_mm`` millimetres, ``_n`` newtons, ``_kg`` kilograms, ``_n_per_m``
 newtons per metre, ``_mm_s`` millimetres per second, ``_px`` pixels, ``_deg`` degrees.
@@ -6,12 +6,11 @@ newtons per metre, ``_mm_s`` millimetres per second, ``_px`` pixels, ``_deg`` de
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
-from forcepool.protocols.errors import ConfigurationError
+from pydantic import model_validator
+
+from forcepool.protocols.validation import SettingsModel, in_range
 
 #: The physical range of every setting: (low, high, whether low itself is allowed). They keep the simulation
 #: meaningful (a time step of 1e-300 s would need 1e300 steps a second) and the numbers PyBullet takes in range.
@@ -51,8 +50,12 @@ SETTING_RANGES: dict[str, tuple[float, float, bool]] = {
 }
 
 
-@dataclass(frozen=True)
-class SimSettings:
+def _ranged(name: str, default: float) -> Any:
+    """The field of setting ``name``: its default, and its range from SETTING_RANGES (the one place they live)."""
+    return in_range(default, SETTING_RANGES[name])
+
+
+class SimSettings(SettingsModel):
     """The physics, actuator, sensor and camera settings of the simulated rig.
 
     pad_stiffness_n_per_m is the spring K of each compliant finger. With the soft pad contact in series
@@ -61,94 +64,71 @@ class SimSettings:
     Bullet's soft contact spreads its stiffness over the contact points.
     """
 
+    what: ClassVar[str] = "sim settings"
+
     # Physics.
-    time_step_s: float = 1.0 / 500.0
-    solver_iterations: int = 50
+    time_step_s: float = _ranged("time_step_s", 1.0 / 500.0)
+    solver_iterations: int = _ranged("solver_iterations", 50)
     # Bullet stops iterating once the constraint residual is below this. 1e-6 saves about 10 us a step over
     # Bullet's default of 1e-7 and keeps every physics test; 1e-5 already lets light objects creep at 1.1 x m g / mu.
-    solver_residual_threshold: float = 1e-8
-    gravity_m_s2: float = 9.81
+    solver_residual_threshold: float = _ranged("solver_residual_threshold", 1e-8)
+    gravity_m_s2: float = _ranged("gravity_m_s2", 9.81)
 
     # Compliant finger pads.
-    pad_stiffness_n_per_m: float = 128.0
-    pad_mass_kg: float = 0.05
-    pad_contact_stiffness: float = 2000.0
-    pad_contact_damping: float = 5.0
-    pad_friction: float = 1.0
+    pad_stiffness_n_per_m: float = _ranged("pad_stiffness_n_per_m", 128.0)
+    pad_mass_kg: float = _ranged("pad_mass_kg", 0.05)
+    pad_contact_stiffness: float = _ranged("pad_contact_stiffness", 2000.0)
+    pad_contact_damping: float = _ranged("pad_contact_damping", 5.0)
+    pad_friction: float = _ranged("pad_friction", 1.0)
     # Torsional friction of the pad's contact patch (Bullet's spinningFriction, a length; Bullet scales it by the
     # object's friction, so 0.02 m gives the torque of a ~30 mm patch). Without it a cylinder held on one line of
     # contact pivots about the closing axis as its rim leaves the table, and a squat one (67 x 63 mm, mu 0.18) held
     # only 7 % above m g / mu; with it every shape holds within 0.4 % of m g / mu.
-    pad_spinning_friction_m: float = 0.02
-    pad_thickness_mm: float = 10.0
-    pad_depth_mm: float = 30.0
-    pad_height_mm: float = 30.0
+    pad_spinning_friction_m: float = _ranged("pad_spinning_friction_m", 0.02)
+    pad_thickness_mm: float = _ranged("pad_thickness_mm", 10.0)
+    pad_depth_mm: float = _ranged("pad_depth_mm", 30.0)
+    pad_height_mm: float = _ranged("pad_height_mm", 30.0)
 
     # Gripper.
-    open_gap_mm: float = 104.0
+    open_gap_mm: float = _ranged("open_gap_mm", 104.0)
     # The pads' spring targets may cross (a negative gap): that is how the compliant fingers squeeze harder than
     # their contact position allows. At about 0.125 N of grasp force per mm, 10 N needs 80 mm past contact.
-    min_gap_mm: float = -100.0
+    min_gap_mm: float = _ranged("min_gap_mm", -100.0)
     # About what an XM430 at LEGATO's profile velocity gives at the fingertips.
-    gripper_speed_mm_s: float = 100.0
+    gripper_speed_mm_s: float = _ranged("gripper_speed_mm_s", 100.0)
 
     # Arm (the lift carriage).
-    arm_accel_mm_s2: float = 100.0
-    arm_max_speed_mm_s: float = 100.0
-    arm_max_force_n: float = 2000.0
-    carriage_mass_kg: float = 0.5
-    arm_position_gain_per_s: float = 20.0
+    arm_accel_mm_s2: float = _ranged("arm_accel_mm_s2", 100.0)
+    arm_max_speed_mm_s: float = _ranged("arm_max_speed_mm_s", 100.0)
+    arm_max_force_n: float = _ranged("arm_max_force_n", 2000.0)
+    carriage_mass_kg: float = _ranged("carriage_mass_kg", 0.5)
+    arm_position_gain_per_s: float = _ranged("arm_position_gain_per_s", 20.0)
 
     # Scene.
-    table_friction: float = 0.5
-    grasp_height_max_mm: float = 60.0
+    table_friction: float = _ranged("table_friction", 0.5)
+    grasp_height_max_mm: float = _ranged("grasp_height_max_mm", 60.0)
 
     # Tactile sensing.
-    force_noise_n: float = 0.01
-    slip_speed_threshold_mm_s: float = 1.0
-    slip_window_s: float = 0.02
+    force_noise_n: float = _ranged("force_noise_n", 0.01)
+    slip_speed_threshold_mm_s: float = _ranged("slip_speed_threshold_mm_s", 1.0)
+    slip_window_s: float = _ranged("slip_window_s", 0.02)
 
     # Wrist camera.
-    camera_width_px: int = 640
-    camera_height_px: int = 480
-    camera_fov_deg: float = 60.0
-    camera_height_above_pads_mm: float = 250.0
-    camera_near_mm: float = 10.0
-    camera_far_mm: float = 2000.0
+    camera_width_px: int = _ranged("camera_width_px", 640)
+    camera_height_px: int = _ranged("camera_height_px", 480)
+    camera_fov_deg: float = _ranged("camera_fov_deg", 60.0)
+    camera_height_above_pads_mm: float = _ranged("camera_height_above_pads_mm", 250.0)
+    camera_near_mm: float = _ranged("camera_near_mm", 10.0)
+    camera_far_mm: float = _ranged("camera_far_mm", 2000.0)
 
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            wanted = int if f.type in (int, "int") else float
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
-                    wanted is int and not isinstance(value, int)):
-                raise ConfigurationError(
-                    f"invalid sim settings: {f.name} must be a finite {'whole number' if wanted is int else 'number'}"
-                    f", got {value!r}"
-                )
-        problems = []
-        for name, (low, high, low_included) in SETTING_RANGES.items():
-            value = getattr(self, name)
-            if not ((value >= low if low_included else value > low) and value <= high):
-                problems.append(f"{name} must be in {'[' if low_included else '('}{low:g}, {high:g}], got {value!r}")
+    @model_validator(mode="after")
+    def _check_pairs(self) -> SimSettings:
         if self.min_gap_mm >= self.open_gap_mm:
-            problems.append(f"min_gap_mm ({self.min_gap_mm}) must be below open_gap_mm ({self.open_gap_mm})")
+            raise ValueError(f"min_gap_mm = {self.min_gap_mm}: must be below open_gap_mm ({self.open_gap_mm})")
         if self.camera_near_mm >= self.camera_far_mm:
-            problems.append(f"camera_near_mm ({self.camera_near_mm}) must be below camera_far_mm "
-                            f"({self.camera_far_mm})")
-        if problems:
-            raise ConfigurationError("invalid sim settings: " + "; ".join(problems))
-
-    @classmethod
-    def from_overrides(cls, **overrides: Any) -> "SimSettings":
-        """The defaults with the given fields replaced; an unknown field is a ConfigurationError naming it."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ConfigurationError(
-                f"unknown sim setting(s): {', '.join(unknown)}; known settings: {', '.join(sorted(known))}"
-            )
-        return cls(**overrides)
+            raise ValueError(f"camera_near_mm = {self.camera_near_mm}: must be below camera_far_mm "
+                             f"({self.camera_far_mm})")
+        return self
 
     @property
     def slip_window_steps(self) -> int:

@@ -42,11 +42,12 @@ def test_unknown_setting_is_a_configuration_error() -> None:
 
 
 @pytest.mark.parametrize(("name", "value", "match"), [
-    ("time_step_s", 0.0, r"time_step_s must be in \[0\.0001, 0\.02\], got 0\.0"),
-    ("time_step_s", 1e-300, "time_step_s must be in"),  # 1e300 steps a second: an overflow, not a simulation
-    ("solver_iterations", 2**63 - 1, r"solver_iterations must be in \[1, 1000\]"),  # PyBullet's int overflows
-    ("force_noise_n", 1e300, "force_noise_n must be in"),
-    ("gravity_m_s2", -1e300, "gravity_m_s2 must be in"),
+    ("time_step_s", 0.0, r"time_step_s = 0\.0: must be greater than or equal to 0\.0001"),
+    ("time_step_s", 1e-300, "time_step_s = 1e-300: must be"),  # 1e300 steps a second: an overflow, not a simulation
+    # PyBullet's int overflows:
+    ("solver_iterations", 2**63 - 1, r"solver_iterations = \d+: must be less than or equal to 1000"),
+    ("force_noise_n", 1e300, r"force_noise_n = 1e\+300: must be less than or equal to 10"),
+    ("gravity_m_s2", -1e300, r"gravity_m_s2 = -1e\+300: must be greater than or equal to 0"),
     ("camera_near_mm", 3000.0, "camera_near_mm .* must be below camera_far_mm"),
 ])
 def test_invalid_setting_value_is_a_configuration_error(name: str, value: float, match: str) -> None:
