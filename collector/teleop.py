@@ -30,11 +30,12 @@ Operator commands (the same words in a terminal's keys and in the line mode, see
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
+
+from pydantic import Field
 
 from forcepool.collector.grip import ForceHold, GripWatch
 from forcepool.collector.machine_io import (
@@ -50,6 +51,7 @@ from forcepool.collector.machine_io import (
 from forcepool.collector.params import ForceHoldSettings, ProtocolParams
 from forcepool.collector.trial_machine import SetDown
 from forcepool.protocols.errors import ConfigurationError
+from forcepool.protocols.validation import SettingsModel
 
 #: The command words, in the order the help lists them.
 COMMAND_WORDS = ("open", "close", "force", "lift", "lower", "accept", "wait", "quit")
@@ -128,8 +130,7 @@ def _number(word: str, text: str, *, required: bool) -> float | None:
     return value
 
 
-@dataclass(frozen=True)
-class TeleopParams:
+class TeleopParams(SettingsModel):
     """The knobs of teleoperation (the lift itself, the force limit and the slip and drop detection come from
     :class:`ProtocolParams`). Forces in N, distances in mm, speeds in mm/s, times in s.
 
@@ -138,31 +139,29 @@ class TeleopParams:
     settled once it has stayed within ``force_tolerance_n`` of the target for ``settle_s``; a lift waits for that at
     most ``settle_timeout_s`` and is then cancelled. A lift holds when the object stayed in the grasp without a slip
     for ``hold_s`` at the top. A manual close moves the commanded gap at most ``max_close_step_mm`` at a time.
+    Every one is a positive number.
     """
 
-    fine_step_mm: float = 1.0
-    force_step_n: float = 0.25
-    min_force_n: float = 0.25
-    force_gain_mm_per_n_s: float = 20.0
-    max_hold_speed_mm_s: float = 20.0
-    search_speed_mm_s: float = 40.0
-    force_tolerance_n: float = 0.05
-    settle_s: float = 0.3
-    settle_timeout_s: float = 20.0
-    hold_s: float = 1.0
-    gap_still_mm: float = 0.05
-    gap_still_s: float = 0.1
-    max_close_step_mm: float = 5.0
+    what: ClassVar[str] = "teleop parameters"
+    noun: ClassVar[str] = "parameter"
 
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigurationError(f"teleop parameter {f.name} must be a positive number, got {value!r}")
+    fine_step_mm: float = Field(1.0, gt=0)
+    force_step_n: float = Field(0.25, gt=0)
+    min_force_n: float = Field(0.25, gt=0)
+    force_gain_mm_per_n_s: float = Field(20.0, gt=0)
+    max_hold_speed_mm_s: float = Field(20.0, gt=0)
+    search_speed_mm_s: float = Field(40.0, gt=0)
+    force_tolerance_n: float = Field(0.05, gt=0)
+    settle_s: float = Field(0.3, gt=0)
+    settle_timeout_s: float = Field(20.0, gt=0)
+    hold_s: float = Field(1.0, gt=0)
+    gap_still_mm: float = Field(0.05, gt=0)
+    gap_still_s: float = Field(0.1, gt=0)
+    max_close_step_mm: float = Field(5.0, gt=0)
 
     def as_record(self) -> dict[str, float]:
         """The parameters as plain data for the session record."""
-        return dataclasses.asdict(self)
+        return self.model_dump()
 
     def force_hold(self, params: ProtocolParams) -> ForceHoldSettings:
         """The force-holding controller's settings: teleop's gains and tolerances, the protocol's contact force and

@@ -44,6 +44,8 @@ class FrozenModel(BaseModel):
 def _field_path(location: tuple[int | str, ...]) -> str:
     path = ""
     for part in location:
+        if part == "[key]":  # pydantic's marker of a bad dict key: the key itself is already the part before
+            continue
         if isinstance(part, int):
             path += f"[{part}]"
         else:
@@ -119,7 +121,7 @@ class _RaisesConfigurationError(type(BaseModel)):  # type: ignore[misc]
         try:
             return super().__call__(*args, **values)
         except ValidationError as exc:
-            raise ConfigurationError(describe_validation_error(exc, cls.what, cls.known_keys()),
+            raise ConfigurationError(describe_validation_error(exc, cls.what, cls.known_keys(), cls.noun),
                                      hint=_hint(exc)) from None
 
 
@@ -129,14 +131,17 @@ class SettingsModel(FrozenModel, metaclass=_RaisesConfigurationError):
     "LEGATO gripper"); :meth:`from_settings` takes the ``where`` of a file and table."""
 
     what: ClassVar[str] = "settings"
+    #: What one key is called in an error ("setting"; "parameter" for the protocol's).
+    noun: ClassVar[str] = "setting"
 
     @classmethod
     def from_settings(cls: type[ModelT], settings: Mapping[str, Any], where: str | None = None) -> ModelT:
         """The settings from a mapping (a rig file's table, a protocol file); a bad or unknown value is a
         ConfigurationError naming ``where`` (default: the class's ``what``) and the field."""
-        return validate_model(cls, settings, where or getattr(cls, "what", cls.__name__))
+        return validate_model(cls, settings, where or getattr(cls, "what", cls.__name__),
+                              noun=getattr(cls, "noun", "setting"))
 
     def replace(self: ModelT, **changes: Any) -> ModelT:
         """A copy with some fields changed, checked like the original (unknown names and bad values are errors)."""
         values = {name: getattr(self, name) for name in type(self).model_fields}
-        return type(self).from_settings({**values, **changes})
+        return type(self).from_settings({**values, **changes})  # type: ignore[attr-defined,no-any-return]

@@ -233,11 +233,11 @@ def test_bad_parameters_are_configuration_errors(make_plant, run) -> None:
         ProtocolParams(start_force_n=-1)
     with pytest.raises(ConfigurationError, match="below force_limit_n"):
         ProtocolParams(start_force_n=12.0)
-    with pytest.raises(ConfigurationError, match="unknown protocol parameters"):
+    with pytest.raises(ConfigurationError, match="unknown parameter 'lift_mm'"):
         ProtocolParams().with_overrides(lift_mm=3)
     with pytest.raises(ConfigurationError, match="trials"):
         ProtocolParams(trials=0)
-    with pytest.raises(ConfigurationError, match=r"settle_time_s must be a number in \[0, 60\]"):
+    with pytest.raises(ConfigurationError, match=r"settle_time_s = -0\.1: must be greater than or equal to 0"):
         ProtocolParams(settle_time_s=-0.1)
     with pytest.raises(ConfigurationError, match="timeouts_s.closing"):
         ProtocolParams(timeouts_s={"closing": 0})
