@@ -37,11 +37,13 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Annotated, Any, Literal, Protocol
 
 import numpy as np
+from pydantic import ConfigDict, Field, field_validator
 
 from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.protocols.validation import FrozenModel, ListAsTuple, validate_model
 
 FORMAT = "forcepool.finger_calibration"
 VERSION = 1
@@ -148,31 +150,17 @@ class FingerCalibration:
         """Check and read a calibration document; errors name ``where`` and the field."""
         if not isinstance(data, dict):
             raise ConfigurationError(f"{where}: not a finger calibration (expected a JSON object)")
-        if data.get("format") != FORMAT:
-            raise ConfigurationError(f"{where}: field 'format' must be {FORMAT!r}, got {data.get('format')!r}")
-        version = data.get("version")
-        if version != VERSION:
-            raise ConfigurationError(
-                f"{where}: field 'version' is {version!r}; this forcepool reads version {VERSION}",
-                hint="re-run collect calibrate fingers, or upgrade forcepool",
-            )
-        fingers = data.get("fingers")
-        if not isinstance(fingers, dict):
-            raise ConfigurationError(f"{where}: field 'fingers' must be an object with 'left' and 'right'")
-        models = {name: _read_model(fingers.get(name), f"{where}: field 'fingers.{name}", name) for name in FINGERS}
-        for key in ("fitted_at", "source"):
-            if not isinstance(data.get(key, ""), str):
-                raise ConfigurationError(f"{where}: field '{key}' must be a string")
-        extra = data.get("extra", {})
-        if not isinstance(extra, dict):
-            raise ConfigurationError(f"{where}: field 'extra' must be an object")
-        return cls(
-            left=models["left"],
-            right=models["right"],
-            fitted_at=data.get("fitted_at", ""),
-            source=data.get("source", ""),
-            extra=extra,
-        )
+        document = validate_model(_CalibrationDocument, data, where, noun="field")
+        models = {}
+        for name in FINGERS:
+            finger: _FingerDocument = getattr(document.fingers, name)
+            if finger.channels is not None and finger.channels != FINGER_CHANNELS[name]:
+                raise ConfigurationError(f"{where}: fingers.{name}.channels = {list(finger.channels)}: must be "
+                                         f"{list(FINGER_CHANNELS[name])}")
+            models[name] = FingerModel(weights=finger.weights, bias_n=finger.bias_n, samples=finger.samples,
+                                       rmse_n=finger.rmse_n, loo_rmse_n=finger.loo_rmse_n)
+        return cls(left=models["left"], right=models["right"], fitted_at=document.fitted_at,
+                   source=document.source, extra=dict(document.extra))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "FingerCalibration":
@@ -213,37 +201,46 @@ class FingerCalibration:
         return path
 
 
-def _read_model(data: Any, where: str, finger: str) -> FingerModel:
-    if not isinstance(data, dict):
-        raise ConfigurationError(f"{where}' is missing or not an object")
-    channels = data.get("channels", list(FINGER_CHANNELS[finger]))
-    if list(channels) != list(FINGER_CHANNELS[finger]):
-        raise ConfigurationError(f"{where}.channels' must be {list(FINGER_CHANNELS[finger])}, got {channels!r}")
-    weights = data.get("weights")
-    if not (isinstance(weights, list) and len(weights) == 3 and all(_finite(w) for w in weights)):
-        raise ConfigurationError(f"{where}.weights' must be a list of 3 finite numbers, got {weights!r}")
-    bias = data.get("bias_n", 0.0)
-    if not _finite(bias):
-        raise ConfigurationError(f"{where}.bias_n' must be a finite number, got {bias!r}")
-    samples = data.get("samples", 0)
-    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 0:
-        raise ConfigurationError(f"{where}.samples' must be a whole number >= 0, got {samples!r}")
-    errors = {}
-    for key in ("rmse_n", "loo_rmse_n"):
-        value = data.get(key)
-        if value is not None and not (_finite(value) and value >= 0):
-            raise ConfigurationError(f"{where}.{key}' must be a number >= 0 or null, got {value!r}")
-        errors[key] = None if value is None else float(value)
-    return FingerModel(
-        weights=(float(weights[0]), float(weights[1]), float(weights[2])),
-        bias_n=float(bias),
-        samples=samples,
-        **errors,
-    )
+class _FingerDocument(FrozenModel):
+    """One finger's model in a calibration file (see :meth:`FingerCalibration.to_dict`). Keys it does not know
+    are ignored, as they always were, so that a file with more in it still reads."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    channels: Annotated[tuple[int, int, int], ListAsTuple] | None = None
+    weights: Annotated[tuple[float, float, float], ListAsTuple]
+    bias_n: float = 0.0
+    samples: int = Field(0, ge=0)
+    rmse_n: float | None = Field(None, ge=0)
+    loo_rmse_n: float | None = Field(None, ge=0)
 
 
-def _finite(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+class _FingersDocument(FrozenModel):
+    model_config = ConfigDict(extra="ignore")
+
+    left: _FingerDocument
+    right: _FingerDocument
+
+
+class _CalibrationDocument(FrozenModel):
+    """A calibration file's top level."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    format: Literal["forcepool.finger_calibration"]
+    version: int
+    fitted_at: str = ""
+    source: str = ""
+    fingers: _FingersDocument
+    extra: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("version")
+    @classmethod
+    def _this_version(cls, version: int) -> int:
+        if version != VERSION:
+            raise ConfigurationError(f"this forcepool reads version {VERSION}",
+                                     hint="re-run collect calibrate fingers, or upgrade forcepool")
+        return version
 
 
 # -- fitting --------------------------------------------------------------------------------------------------------

@@ -166,8 +166,8 @@ def test_file_round_trip(tmp_path):
 @pytest.mark.parametrize(
     ("mutate", "match"),
     [
-        (lambda d: d.update(format="something else"), "'format'"),
-        (lambda d: d.update(version=99), "'version'"),
+        (lambda d: d.update(format="something else"), "format = 'something else'"),
+        (lambda d: d.update(version=99), "version = 99"),
         (lambda d: d.pop("fingers"), "'fingers'"),
         (lambda d: d["fingers"].pop("right"), "fingers.right"),
         (lambda d: d["fingers"]["left"].update(weights=[1, 2]), "fingers.left.weights"),
