@@ -46,7 +46,9 @@ import math
 import random
 import threading
 import time
-from typing import Callable, Literal, Sequence
+from typing import Annotated, Callable, ClassVar, Literal, Sequence
+
+from pydantic import Field, field_validator
 
 from forcepool.protocols.dynamixel import (
     BROADCAST_ID,
@@ -66,6 +68,7 @@ from forcepool.protocols.dynamixel import (
     parse_write,
 )
 from forcepool.protocols.errors import ConfigurationError, ProtocolError
+from forcepool.protocols.validation import SettingsModel
 from forcepool.sim.emulated_servo import EmulatedServo
 from forcepool.sim.pty_link import PseudoTerminal, serve_until_stopped
 
@@ -74,6 +77,24 @@ _log = logging.getLogger(__name__)
 Physics = Literal["kinematic", "external"]
 
 _READ_INSTRUCTIONS = {Instruction.PING, Instruction.READ, Instruction.SYNC_READ, Instruction.BULK_READ}
+
+
+class ServoBusSettings(SettingsModel):
+    """The emulated bus's knobs (see :class:`DynamixelBusEmulator`): the servos' IDs (distinct, 0..252), the
+    physics, and how often the serving thread wakes with no traffic, in s."""
+
+    what: ClassVar[str] = "servo bus emulator"
+
+    servo_ids: tuple[Annotated[int, Field(ge=0, le=252)], ...] = (1, 2)
+    physics: Physics = "kinematic"
+    poll_s: float = Field(0.002, gt=0)
+
+    @field_validator("servo_ids")
+    @classmethod
+    def _distinct(cls, servo_ids: tuple[int, ...]) -> tuple[int, ...]:
+        if len(set(servo_ids)) != len(servo_ids):
+            raise ValueError("must be distinct")
+        return servo_ids
 
 
 class DynamixelBusEmulator:
@@ -94,11 +115,8 @@ class DynamixelBusEmulator:
         ``clock`` (seconds) drives the kinematic physics and the Bus Watchdog; ``seed`` the random fault injection;
         ``poll_s`` how often the thread wakes with no traffic (for the watchdog and the physics).
         """
-        if physics not in ("kinematic", "external"):
-            raise ConfigurationError(f"physics must be 'kinematic' or 'external', not {physics!r}")
-        if len(set(servo_ids)) != len(servo_ids) or not all(0 <= i <= 252 for i in servo_ids):
-            raise ConfigurationError(f"servo IDs must be distinct and 0..252, got {list(servo_ids)}")
-        self.physics: Physics = physics
+        settings = ServoBusSettings(servo_ids=tuple(servo_ids), physics=physics, poll_s=poll_s)
+        self.physics: Physics = settings.physics
         self._clock = clock
         self._poll_s = poll_s
         self._lock = threading.RLock()

@@ -42,12 +42,15 @@ import os
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
+from pydantic import AfterValidator, Field
 
 from forcepool.drivers.finger_calibration import FingerCalibration, FingerModel
 from forcepool.protocols.errors import ConfigurationError
 from forcepool.protocols.forte import CHANNELS, format_lines
+from forcepool.protocols.validation import ListAsTuple, SettingsModel
 from forcepool.sim.pty_link import PseudoTerminal, serve_until_stopped
 
 _log = logging.getLogger(__name__)
@@ -65,6 +68,36 @@ BOOT_BANNER = (
 # Bytes a corrupted byte becomes: none of them can be part of a valid FORTE line.
 _CORRUPT_BYTES = np.frombuffer(b"#@!?~%&$^*", dtype=np.uint8)
 _NEWLINE = ord("\n")
+
+
+def _positive(values: tuple[float, ...]) -> tuple[float, ...]:
+    if not all(value > 0 for value in values):
+        raise ValueError("must all be positive")
+    return values
+
+
+ChannelValues = Annotated[tuple[float, float, float, float, float, float], ListAsTuple]
+
+
+class ForteBoardSettings(SettingsModel):
+    """The emulated board's knobs (see :class:`ForteBoardEmulator`): samples per second, each channel's gain (raw
+    units per N) and no-load baseline, the noise (one sigma, raw units), the mode, the slip vibration's amplitude
+    (raw units) and frequency (Hz) and its bursts (on for burst_on_s every burst_period_s), how much stream one
+    write carries (s), and the digits printed per value."""
+
+    what: ClassVar[str] = "FORTE board emulator"
+
+    rate_hz: float = Field(2000.0, gt=0)
+    gains: Annotated[ChannelValues, AfterValidator(_positive)] = DEFAULT_GAINS
+    baselines: ChannelValues = DEFAULT_BASELINES
+    noise: float = Field(DEFAULT_NOISE, ge=0)
+    mode: Literal["standalone", "coupled"] = "standalone"
+    slip_vibration: float = Field(DEFAULT_SLIP_VIBRATION, ge=0)
+    vibration_hz: float = 30.0
+    burst_on_s: float = 0.12
+    burst_period_s: float = 0.3
+    batch_s: float = 0.005
+    digits: int = 5
 
 
 class ForteBoardEmulator:
@@ -93,25 +126,22 @@ class ForteBoardEmulator:
         ``reset_on_start``: begin with a line cut short and the ESP32's boot banner, as a board that resets when
         its port opens.
         """
-        if mode not in ("standalone", "coupled"):
-            raise ConfigurationError(f"mode must be 'standalone' or 'coupled', got {mode!r}")
-        self.gains = np.asarray(gains, dtype=float)
-        self.baselines = np.asarray(baselines, dtype=float)
-        if self.gains.shape != (CHANNELS,) or self.baselines.shape != (CHANNELS,):
-            raise ConfigurationError("gains and baselines need one value per channel (6)")
-        if not np.all(self.gains > 0):
-            raise ConfigurationError(f"gains must be positive, got {tuple(self.gains)}")
-        if not rate_hz > 0 or noise < 0 or slip_vibration < 0:
-            raise ConfigurationError("rate_hz must be positive; noise and slip_vibration >= 0")
-        self.mode = mode
-        self.rate_hz = float(rate_hz)
-        self.noise = float(noise)
-        self.slip_vibration = float(slip_vibration)
-        self.vibration_hz = float(vibration_hz)
-        self.burst_on_s = float(burst_on_s)
-        self.burst_period_s = float(burst_period_s)
-        self.batch_s = float(batch_s)
-        self.digits = int(digits)
+        settings = ForteBoardSettings(
+            rate_hz=rate_hz, gains=tuple(gains), baselines=tuple(baselines), noise=noise, mode=mode,
+            slip_vibration=slip_vibration, vibration_hz=vibration_hz, burst_on_s=burst_on_s,
+            burst_period_s=burst_period_s, batch_s=batch_s, digits=digits,
+        )
+        self.mode = settings.mode
+        self.gains = np.asarray(settings.gains, dtype=float)
+        self.baselines = np.asarray(settings.baselines, dtype=float)
+        self.rate_hz = settings.rate_hz
+        self.noise = settings.noise
+        self.slip_vibration = settings.slip_vibration
+        self.vibration_hz = settings.vibration_hz
+        self.burst_on_s = settings.burst_on_s
+        self.burst_period_s = settings.burst_period_s
+        self.batch_s = settings.batch_s
+        self.digits = settings.digits
         self._rng = np.random.default_rng(seed)
         self._phases = self._rng.uniform(0.0, 2.0 * np.pi, CHANNELS)
         self._lock = threading.Lock()
