@@ -7,7 +7,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
 from forcepool.protocols.errors import ConfigurationError
@@ -71,8 +71,7 @@ PARAMETER_RANGES: dict[str, tuple[float, float, bool]] = {
 MAX_TRIALS = 100
 MAX_TIMEOUT_S = 600.0
 
-#: The states whose longest duration a protocol file may set (``[timeouts_s]``), and such a bound in s.
-TimedState = Literal["opening", "zeroing", "capturing", "approaching", "closing", "settling", "lowering", "releasing"]
+#: The longest a state may last, in s, as a protocol file's ``[timeouts_s]`` sets it.
 TimeoutS = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S)]
 
 
@@ -104,7 +103,7 @@ class ForceHoldSettings(SettingsModel):
 class ProtocolParams(SettingsModel):
     """Every knob of the measurement protocol. Forces in N, distances in mm, speeds in mm/s, times in s.
 
-    The numbers are checked against PARAMETER_RANGES; ``timeouts_s`` bounds states (of :data:`TimedState`) in
+    The numbers are checked against PARAMETER_RANGES; ``timeouts_s`` bounds states (those of the defaults) in
     (0, MAX_TIMEOUT_S] s; the start force must be below the force limit.
     """
 
@@ -176,7 +175,15 @@ class ProtocolParams(SettingsModel):
     verify: bool = True
     verify_hold_s: float = _ranged("verify_hold_s", 1.0)
     lift_ramp_s: float = _ranged("lift_ramp_s", 1.0)
-    timeouts_s: dict[TimedState, TimeoutS] = Field(default_factory=_default_timeouts_s)
+    timeouts_s: dict[str, TimeoutS] = Field(default_factory=_default_timeouts_s)
+
+    @field_validator("timeouts_s")
+    @classmethod
+    def _known_states(cls, timeouts_s: dict[str, float]) -> dict[str, float]:
+        unknown = sorted(set(timeouts_s) - set(_default_timeouts_s()))
+        if unknown:
+            raise ValueError(f"unknown protocol state {unknown[0]!r}; states: {', '.join(_default_timeouts_s())}")
+        return timeouts_s
 
     @model_validator(mode="after")
     def _start_below_limit(self) -> ProtocolParams:
