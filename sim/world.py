@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from forcepool.drivers.interfaces import PhysicalObject
+from forcepool.drivers.registry import check_force_limit
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 from forcepool.sim._pybullet import pb
 from forcepool.sim.settings import SimSettings
@@ -69,10 +70,8 @@ class SimWorld:
 
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
         """Connect a DIRECT PyBullet client and build the table and the gripper (no object yet)."""
-        if not force_limit_n > 0:
-            raise ConfigurationError(f"force_limit_n must be positive, got {force_limit_n}")
         self.settings = settings
-        self.force_limit_n = float(force_limit_n)
+        self.force_limit_n = check_force_limit(force_limit_n, "sim world")
         self._client: int | None = pb.connect(pb.DIRECT)
         c = self._client
         pb.resetSimulation(physicsClientId=c)
