@@ -75,7 +75,7 @@ class StreamingTactileSensor(TactileSensor):
     This base owns the calibration and the pipeline, the lock and condition, the staleness check on wall time, the
     counters, :meth:`wait_for_samples`, and a shutdown that is safe to call twice.
 
-    ``settings`` is the driver's settings dataclass: it has ``calibration`` (a path or None), ``pipeline``
+    ``settings`` is the driver's StreamSettings: it has ``calibration`` (a path or None), ``pipeline``
     (PipelineSettings), ``stale_timeout_s`` and ``open_timeout_s``. A ``calibration`` object given here wins over
     the path; ``clock`` (seconds) timestamps the samples.
     """
