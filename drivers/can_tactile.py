@@ -66,7 +66,7 @@ class CanTactileSettings(StreamSettings, CanFrameLayout):
         """The frame layout these settings describe."""
         return CanFrameLayout(**{name: getattr(self, name) for name in CanFrameLayout.model_fields})
 
-    def encode(self, channels: Any) -> list[can.Message]:
+    def messages(self, channels: Any) -> list[can.Message]:
         """The frames of one sample of six raw channel values (for tests and emulators)."""
         layout = self.layout
         return [can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=arbitration_id > 0x7FF,

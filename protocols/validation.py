@@ -18,9 +18,10 @@ is wanted (TOML writes ``10`` for ten newtons).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic._internal._model_construction import ModelMetaclass  # BaseModel's metaclass, which pydantic exports
 
 from forcepool.protocols.errors import ConfigurationError, ForcepoolError
 
@@ -105,14 +106,16 @@ def _hint(error: ValidationError) -> str | None:
 ListAsTuple = BeforeValidator(lambda value: tuple(value) if isinstance(value, list) else value)
 
 
-def in_range(default: Any, bounds: tuple[float, float, bool], **extra: Any) -> Any:
+def in_range(default: Any, bounds: tuple[float, float, bool]) -> Any:
     """A ``Field`` with ``default`` that accepts values within ``bounds``: ``(low, high, whether low itself is
     allowed)``, high always allowed. For settings whose ranges are kept in one table beside the model."""
     low, high, low_included = bounds
-    return Field(default, le=high, **({"ge": low} if low_included else {"gt": low}), **extra)
+    if low_included:
+        return Field(default, ge=low, le=high)
+    return Field(default, gt=low, le=high)
 
 
-class _RaisesConfigurationError(type(BaseModel)):  # type: ignore[misc]
+class _RaisesConfigurationError(ModelMetaclass):
     """Building a settings model directly (``SimSettings(time_step_s=0)``) raises ConfigurationError, not pydantic's
     ValidationError. On the metaclass, not in ``__init__``: pydantic would run a custom ``__init__`` inside
     ``model_validate`` and nested models too, and wrap its error in another."""
@@ -121,7 +124,8 @@ class _RaisesConfigurationError(type(BaseModel)):  # type: ignore[misc]
         try:
             return super().__call__(*args, **values)
         except ValidationError as exc:
-            raise ConfigurationError(describe_validation_error(exc, cls.what, cls.known_keys(), cls.noun),
+            model = cast("type[SettingsModel]", cls)
+            raise ConfigurationError(describe_validation_error(exc, model.what, model.known_keys(), model.noun),
                                      hint=_hint(exc)) from None
 
 
@@ -138,8 +142,8 @@ class SettingsModel(FrozenModel, metaclass=_RaisesConfigurationError):
     def from_settings(cls: type[ModelT], settings: Mapping[str, Any], where: str | None = None) -> ModelT:
         """The settings from a mapping (a rig file's table, a protocol file); a bad or unknown value is a
         ConfigurationError naming ``where`` (default: the class's ``what``) and the field."""
-        return validate_model(cls, settings, where or getattr(cls, "what", cls.__name__),
-                              noun=getattr(cls, "noun", "setting"))
+        return validate_model(cls, settings, where or str(getattr(cls, "what", cls.__name__)),
+                              noun=str(getattr(cls, "noun", "setting")))
 
     def replace(self: ModelT, **changes: Any) -> ModelT:
         """A copy with some fields changed, checked like the original (unknown names and bad values are errors)."""

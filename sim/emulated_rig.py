@@ -27,7 +27,8 @@ from typing import Any
 
 from forcepool.drivers.forte import ForteFingers, open_forte_fingers
 from forcepool.drivers.interfaces import Clock, PhysicalObject, Rig
-from forcepool.drivers.legato import LegatoGripper, LegatoSettings, open_legato_gripper
+from forcepool.drivers.legato import LegatoGripper, open_legato_gripper
+from forcepool.drivers.legato_settings import LegatoSettings
 from forcepool.protocols import xm430
 from forcepool.protocols.errors import DeviceError
 from forcepool.sim.backends import SimArm, SimCamera, SimTactile

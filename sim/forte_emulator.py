@@ -126,11 +126,11 @@ class ForteBoardEmulator:
         ``reset_on_start``: begin with a line cut short and the ESP32's boot banner, as a board that resets when
         its port opens.
         """
-        settings = ForteBoardSettings(
-            rate_hz=rate_hz, gains=tuple(gains), baselines=tuple(baselines), noise=noise, mode=mode,
-            slip_vibration=slip_vibration, vibration_hz=vibration_hz, burst_on_s=burst_on_s,
-            burst_period_s=burst_period_s, batch_s=batch_s, digits=digits,
-        )
+        settings = ForteBoardSettings.from_settings({
+            "rate_hz": rate_hz, "gains": tuple(gains), "baselines": tuple(baselines), "noise": noise, "mode": mode,
+            "slip_vibration": slip_vibration, "vibration_hz": vibration_hz, "burst_on_s": burst_on_s,
+            "burst_period_s": burst_period_s, "batch_s": batch_s, "digits": digits,
+        })
         self.mode = settings.mode
         self.gains = np.asarray(settings.gains, dtype=float)
         self.baselines = np.asarray(settings.baselines, dtype=float)

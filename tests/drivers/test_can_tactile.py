@@ -44,7 +44,7 @@ class Sender:
                     self.bus.send(self.extra.pop(0))
                 values = BASE + GAINS * np.repeat(self.forces, 3)
                 for _ in range(4):
-                    for message in self.settings.encode(values):
+                    for message in self.settings.messages(values):
                         self.bus.send(message)
             time.sleep(0.002)
 
