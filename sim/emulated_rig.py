@@ -20,7 +20,6 @@ have no wire protocol worth emulating here and are the sim backends.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import threading
@@ -28,7 +27,8 @@ from typing import Any
 
 from forcepool.drivers.forte import ForteFingers, open_forte_fingers
 from forcepool.drivers.interfaces import Clock, PhysicalObject, Rig
-from forcepool.drivers.legato import LegatoGripper, LegatoSettings, open_legato_gripper
+from forcepool.drivers.legato import LegatoGripper, open_legato_gripper
+from forcepool.drivers.legato_settings import LegatoSettings
 from forcepool.protocols import xm430
 from forcepool.protocols.errors import DeviceError
 from forcepool.sim.backends import SimArm, SimCamera, SimTactile
@@ -85,8 +85,7 @@ class EmulatedRig(Rig):
         self.force_limit_n = float(force_limit_n)
         geometry = EMULATED_GRIPPER
         # The world's gripper range is the linkage's: open at the open angle, closed at the minimum angle.
-        self.settings = dataclasses.replace(
-            settings or SimSettings(),
+        self.settings = (settings or SimSettings()).replace(
             open_gap_mm=geometry.gap_mm(math.radians(geometry.open_angle_deg)),
             min_gap_mm=geometry.gap_mm(math.radians(geometry.min_angle_deg)),
             force_noise_n=0.0,  # the noise is the FORTE board's, on its pressure channels
@@ -103,13 +102,13 @@ class EmulatedRig(Rig):
             self._closers.insert(0, self.servos.close)
             self.board = ForteBoardEmulator(seed=self.seed, mode="coupled")
             self._closers.insert(0, self.board.close)
-            self.gripper_settings = dataclasses.replace(geometry, port=self.servos.port)
+            self.gripper_settings = geometry.replace(port=self.servos.port)
             self.servos.start()
             self._write_present_state(0.0)
             self.gripper: LegatoGripper = open_legato_gripper(
                 force_limit_n=self.force_limit_n,
                 clock=self.clock.now_s,  # the servos' Bus Watchdog runs on simulated time too
-                **dataclasses.asdict(self.gripper_settings),
+                **self.gripper_settings.model_dump(),
             )
             self.tactile: ForteFingers = self._open_fingers()
         except BaseException:
@@ -215,6 +214,9 @@ class EmulatedRig(Rig):
                 _log.error("closing the emulated rig: %s", error)
 
 
-def open_emulated_rig(seed: int = 0, force_limit_n: float = 10.0, **settings: Any) -> EmulatedRig:
-    """Open the emulated rig with a noise seed, a force limit in N and SimSettings field overrides."""
-    return EmulatedRig(SimSettings.from_overrides(**settings), seed=seed, force_limit_n=force_limit_n)
+def open_emulated_rig(
+    seed: int = 0, force_limit_n: float = 10.0, where: str | None = None, **settings: Any
+) -> EmulatedRig:
+    """Open the emulated rig with a noise seed, a force limit in N and SimSettings field overrides; a bad one is a
+    ConfigurationError naming ``where`` (a rig file's ``[settings]``; default "sim settings") and the setting."""
+    return EmulatedRig(SimSettings.from_settings(settings, where), seed=seed, force_limit_n=force_limit_n)
