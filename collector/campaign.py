@@ -82,18 +82,20 @@ def physical_object(obj: CatalogObject) -> PhysicalObject:
         size_mm=tuple(float(v) for v in obj.size_mm),
         mass_g=float(obj.mass_g),
         friction=float(obj.friction),
-        rgba=tuple(float(v) for v in obj.rgba) if obj.rgba else (0.6, 0.6, 0.6, 1.0),
+        rgba=(float(obj.rgba[0]), float(obj.rgba[1]), float(obj.rgba[2]), float(obj.rgba[3])) if obj.rgba
+        else (0.6, 0.6, 0.6, 1.0),
     )
 
 
 def aggregate_force_n(forces_n: list[float], params: ProtocolParams) -> float:
     """F*: the trial forces aggregated (median by default) and ceiling-rounded to the protocol's force step."""
-    combine: Callable[[list[float]], float] = {
-        "median": statistics.median,
-        "mean": statistics.fmean,
-        "max": max,
-    }[params.aggregate]
-    return ceil_to_step(combine(forces_n), params.round_step_n)
+    if params.aggregate == "mean":
+        combined_n = statistics.fmean(forces_n)
+    elif params.aggregate == "max":
+        combined_n = max(forces_n)
+    else:
+        combined_n = float(statistics.median(forces_n))
+    return ceil_to_step(combined_n, params.round_step_n)
 
 
 def utc_now() -> str:

@@ -121,7 +121,7 @@ class CanTactile(StreamingTactileSensor):
             return
         verdict = self._decoder.feed(message.arbitration_id, bytes(message.data))
         if verdict is FrameVerdict.SAMPLE:
-            self._accept([self._decoder.sample], 1, 0)
+            self._accept(self._decoder.sample[None, :], 1, 0)
         elif verdict is FrameVerdict.DROPPED:
             self._accept([], 0, 1)
 

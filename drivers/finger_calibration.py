@@ -265,7 +265,8 @@ def _leverages(channels: np.ndarray, ridge: float) -> np.ndarray:
     centred = channels - channels.mean(axis=0)
     gram = centred.T @ centred
     inverse = np.linalg.inv(gram + ridge * np.trace(gram) / 3.0 * np.eye(3))
-    return 1.0 / len(channels) + np.einsum("ij,jk,ik->i", centred, inverse, centred)
+    leverages: np.ndarray = 1.0 / len(channels) + np.einsum("ij,jk,ik->i", centred, inverse, centred)
+    return leverages
 
 
 def fit_finger(channels: np.ndarray, loads_n: np.ndarray, *, ridge: float = DEFAULT_RIDGE) -> FingerModel:
@@ -325,13 +326,14 @@ def fit_calibration(
     """
     by_finger: dict[str, tuple[list[Sequence[float]], list[float]]] = {name: ([], []) for name in FINGERS}
     for index, sample in enumerate(samples):
+        given: Sequence[float]
         if isinstance(sample, CalibrationSample):
-            finger, channels, load_n = sample.finger, sample.channels, sample.load_n
+            finger, given, load_n = sample.finger, sample.channels, sample.load_n
         else:
-            finger, channels, load_n = sample
+            finger, given, load_n = sample
         if finger not in by_finger:
             raise ConfigurationError(f"calibration sample {index}: finger must be left or right, got {finger!r}")
-        channels = list(channels)
+        channels = [float(value) for value in given]
         if len(channels) == 6:
             first = FINGER_CHANNELS[finger][0] - 1
             channels = channels[first : first + 3]
@@ -341,9 +343,9 @@ def fit_calibration(
         by_finger[finger][1].append(float(load_n))
     models = {}
     for name in FINGERS:
-        channels, loads = by_finger[name]
+        readings, loads = by_finger[name]
         try:
-            models[name] = fit_finger(np.array(channels, dtype=float), np.array(loads), ridge=ridge)
+            models[name] = fit_finger(np.array(readings, dtype=float), np.array(loads), ridge=ridge)
         except ConfigurationError as error:
             raise ConfigurationError(f"{name} finger: {error}") from None
     return FingerCalibration(

@@ -85,9 +85,10 @@ def _load_factory(what: str, target: str) -> Callable[..., Any]:
     except ImportError as error:
         raise ConfigurationError(f"{what} needs {error.name!r}, which is not installed: {error}") from error
     try:
-        return getattr(module, attribute)
+        factory: Callable[..., Any] = getattr(module, attribute)
     except AttributeError as error:
         raise ConfigurationError(f"{what}: {module_name} has no factory {attribute!r}") from error
+    return factory
 
 
 class _ForceLimit(SettingsModel):
@@ -129,7 +130,10 @@ def open_rig(
     force_limit_n = check_force_limit(force_limit_n)
     factory = _load_factory(f"rig {name!r}", rigs[name])
     _log.debug("opening rig %s with %s", name, settings)
-    return _call_factory(factory, where, seed=seed, force_limit_n=force_limit_n, **settings)
+    rig = _call_factory(factory, where, seed=seed, force_limit_n=force_limit_n, **settings)
+    if not isinstance(rig, Rig):
+        raise ConfigurationError(f"rig {name!r} ({rigs[name]}) made a {type(rig).__name__}, not a Rig")
+    return rig
 
 
 def open_device(kind: str, backend: str, *, where: str | None = None, **settings: Any) -> Device:
@@ -142,4 +146,8 @@ def open_device(kind: str, backend: str, *, where: str | None = None, **settings
         )
     factory = _load_factory(f"{kind} backend {backend!r}", backends[backend])
     _log.debug("opening %s backend %s with %s", kind, backend, settings)
-    return _call_factory(factory, where, **settings)
+    device = _call_factory(factory, where, **settings)
+    if not isinstance(device, Device):
+        raise ConfigurationError(f"{kind} backend {backend!r} ({backends[backend]}) made a {type(device).__name__}, "
+                                 "not a Device")
+    return device

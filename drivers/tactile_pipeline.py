@@ -196,7 +196,8 @@ class SlipDetector:
         y = np.asarray(window, dtype=float).T @ self._matrix
         nb = self._bins
         power = (y[:, :nb] ** 2 + y[:, nb:] ** 2) * self._scale
-        return 10.0 * np.log10(np.maximum(power.max(axis=1), 1e-30))
+        band_db: np.ndarray = 10.0 * np.log10(np.maximum(power.max(axis=1), 1e-30))
+        return band_db
 
     def step(self, window: np.ndarray) -> bool:
         """One detector step on the newest window (samples, channels); returns the slip flag."""
@@ -282,9 +283,9 @@ def _sliding_median(rows: np.ndarray, width: int) -> np.ndarray:
     """
     n = len(rows) - width + 1
     block = rows[_window_index(n, width)]
-    if width % 2:
-        return np.partition(block, width // 2, axis=1)[:, width // 2, :]
-    return np.median(block, axis=1)
+    medians: np.ndarray = (np.partition(block, width // 2, axis=1)[:, width // 2, :] if width % 2
+                           else np.median(block, axis=1))
+    return medians
 
 
 class TactilePipeline:

@@ -142,7 +142,7 @@ class StreamingTactileSensor(TactileSensor):
     def _close_transport(self) -> None:
         """Release the port or bus (the reader thread has stopped, or will on its next timeout)."""
 
-    def _accept(self, rows: list[Sequence[float]] | np.ndarray, valid: int, dropped: int) -> None:
+    def _accept(self, rows: Sequence[Sequence[float]] | np.ndarray, valid: int, dropped: int) -> None:
         """Samples received now (timestamped with the clock), and how many valid and dropped units they came from."""
         t_s = self._clock()
         with self._condition:

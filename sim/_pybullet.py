@@ -10,9 +10,10 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from typing import Any
 
 
-def _import_quietly():  # type: ignore[no-untyped-def]
+def _import_quietly() -> Any:
     sys.stderr.flush()
     try:
         saved_fd = os.dup(2)

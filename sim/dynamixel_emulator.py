@@ -370,9 +370,9 @@ class DynamixelBusEmulator:
             result = self._write(servo, request, now_s)
             return self._reply(servo, instruction, result)
         if instruction == Instruction.REBOOT:
-            targets = list(self._servos.values()) if broadcast else [self._servos[packet.servo_id]]
-            replies = [] if broadcast else self._reply(targets[0], instruction, ResultError.NONE)
-            for servo in targets:
+            rebooting = list(self._servos.values()) if broadcast else [self._servos[packet.servo_id]]
+            replies = [] if broadcast else self._reply(rebooting[0], instruction, ResultError.NONE)
+            for servo in rebooting:
                 if servo.answering:
                     servo.reboot(now_s)
             return replies
@@ -384,9 +384,9 @@ class DynamixelBusEmulator:
             self._counts["sync_writes"] += 1
             parse_writes = parse_sync_write if instruction == Instruction.SYNC_WRITE else parse_bulk_write
             for request in parse_writes(packet):
-                servo = self._servos.get(request.servo_id)
-                if servo is not None and servo.answering:
-                    self._write(servo, request, now_s)
+                written = self._servos.get(request.servo_id)
+                if written is not None and written.answering:
+                    self._write(written, request, now_s)
             return []
         if broadcast:
             return []

@@ -134,7 +134,8 @@ class EmulatedRig(Rig):
             opener.join(timeout=self.settings.time_step_s)
         if "error" in opened:
             raise opened["error"]
-        return opened["driver"]
+        driver: ForteFingers = opened["driver"]
+        return driver
 
     def step(self) -> None:
         """Goals to the world, one physics step, present values back, 2 ms of tactile stream (lockstep)."""

@@ -227,11 +227,12 @@ class ForteBoardEmulator:
             vibration = self.slip_vibration * np.sin(2.0 * np.pi * self.vibration_hz * t_s[:, None] + self._phases)
             rows = rows + vibration * burst[:, None]
             self._slip_samples += n
-        return rows
+        readings: np.ndarray = rows
+        return readings
 
     def _send(self, rows: np.ndarray) -> None:
         """Encode, apply faults, write. Caller holds the lock."""
-        data = format_lines(rows, self.digits)
+        data = format_lines(rows.tolist(), self.digits)
         self.samples_sent += len(rows)
         if self._pending:
             data = b"".join(self._pending) + data
@@ -328,7 +329,7 @@ class ForteBoardEmulator:
         models = []
         for gains in (self.gains[0:3], self.gains[3:6]):
             weights = gains / float(np.sum(gains**2))
-            models.append(FingerModel(weights=tuple(float(w) for w in weights), bias_n=0.0))
+            models.append(FingerModel(weights=(float(weights[0]), float(weights[1]), float(weights[2])), bias_n=0.0))
         return FingerCalibration(
             left=models[0], right=models[1], source="forcepool.sim.forte_emulator (exact inverse of its gains)"
         )

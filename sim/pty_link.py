@@ -13,15 +13,22 @@ import select
 import threading
 import tty
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Protocol
 
 from forcepool.protocols.errors import ConfigurationError, DeviceError
 
 _log = logging.getLogger(__name__)
 
 
+class ServingEmulator(Protocol):
+    """What serve_until_stopped needs of an emulator: its counters."""
+
+    def stats(self) -> dict[str, int]:
+        """Counters of what it served."""
+
+
 def serve_until_stopped(
-    emulator: Any, stop_event: threading.Event | None, on_ready: Callable[[Any], None] | None
+    emulator: ServingEmulator, stop_event: threading.Event | None, on_ready: Callable[[Any], None] | None
 ) -> dict[str, int]:
     """Keep a started emulator serving until Ctrl-C or ``stop_event`` is set; returns its stats.
 

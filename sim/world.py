@@ -20,6 +20,7 @@ centres' x in metres (Bullet's unit); every public method speaks millimetres, ne
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +68,15 @@ class SimWorld:
     quantity (a single contact query for both pads), positional arguments where PyBullet takes them, and the
     per-step values kept as plain float attributes rather than recomputed behind properties.
     """
+
+    # The per-step state read from PyBullet (which types nothing): joint positions (m), velocities (m/s), readings.
+    _q_carriage: float
+    _q_left: float
+    _qd_left: float
+    _q_right: float
+    _qd_right: float
+    measured_gap_mm: float
+    measured_height_mm: float
 
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
         """Connect a DIRECT PyBullet client and build the table and the gripper (no object yet)."""
@@ -122,7 +132,7 @@ class SimWorld:
         )
         pb.changeDynamics(table, -1, lateralFriction=self.settings.table_friction, restitution=0.0,
                           physicsClientId=c)
-        return table
+        return int(table)
 
     def _build_gripper(self) -> int:
         s, c = self.settings, self._client
@@ -174,7 +184,7 @@ class SimWorld:
             pb.setCollisionFilterPair(self.table_id, gripper, -1, pad, 0, physicsClientId=c)
         pb.resetJointState(gripper, LEFT_PAD_JOINT, open_q[0], physicsClientId=c)
         pb.resetJointState(gripper, RIGHT_PAD_JOINT, open_q[1], physicsClientId=c)
-        return gripper
+        return int(gripper)
 
     def _object_shapes(self, obj: PhysicalObject) -> tuple[int, int, float, tuple[float, float, float, float]]:
         """Collision shape, visual shape, the height of its centre above the table (m) and the body's orientation.
@@ -188,8 +198,8 @@ class SimWorld:
         key = (obj.shape, size_m)
         if obj.shape == "box":
             he = (size_m[0] / 2, size_m[1] / 2, size_m[2] / 2)
-            col_args: dict = {"halfExtents": he}
-            vis_args: dict = {"halfExtents": he}
+            col_args: dict[str, Any] = {"halfExtents": he}
+            vis_args: dict[str, Any] = {"halfExtents": he}
             geom = pb.GEOM_BOX
         elif obj.shape == "cylinder":
             col_args = {"radius": size_m[0] / 2, "height": size_m[1]}
@@ -277,7 +287,7 @@ class SimWorld:
         self._arm_speed_m_s = 0.0
         self._arm_ref_m = 0.0
         self._arm_ref_vel_m_s = 0.0
-        self._arm_cmd_vel_m_s = 0.0
+        self._arm_cmd_vel_m_s: float | None = 0.0
         self._rel_speeds = [0.0] * self._slip_n
         self._rel_index = 0
         self._contacts_step = -1
