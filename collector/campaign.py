@@ -98,6 +98,14 @@ def aggregate_force_n(forces_n: list[float], params: ProtocolParams) -> float:
     return ceil_to_step(combined_n, params.round_step_n)
 
 
+def measurement_fields(obj: CatalogObject, params: ProtocolParams, rig_record: dict[str, Any], seed: int,
+                       started_at: str) -> dict[str, Any]:
+    """The fields every record of a measurement opens with (a session, a grasp check): the object's catalog
+    snapshot, the protocol, the rig, the seed, and when it started and ended (UTC, ISO 8601; it ends now)."""
+    return {"object": obj.to_dict(), "protocol": params.as_record(), "rig": rig_record, "seed": seed,
+            "started_at": started_at, "ended_at": utc_now()}
+
+
 def utc_now() -> str:
     """The time now in UTC, ISO 8601 to the millisecond (the sessions' started_at and ended_at)."""
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
@@ -329,12 +337,7 @@ def _session_record(
     verification = result.verification
     return Session.of(
         where,
-        object=obj.to_dict(),
-        protocol=params.as_record(),
-        rig=rig_record,
-        seed=seed,
-        started_at=started_at,
-        ended_at=utc_now(),
+        **measurement_fields(obj, params, rig_record, seed, started_at),
         source=AUTO_SOURCE,
         status=result.status,
         f_star_n=result.f_star_n,

@@ -17,15 +17,12 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import subprocess
 import sys
-import threading
 from collections import deque
 from collections.abc import Callable
 from multiprocessing.connection import Connection, wait
-from types import FrameType, TracebackType
 from typing import Any
 
 from forcepool.collector.catalog_campaign import (
@@ -39,7 +36,7 @@ from forcepool.collector.catalog_campaign import (
     measure_object,
     skipped_outcome,
 )
-from forcepool.collector.interrupts import STOP_SIGNALS, OperatorInterrupt
+from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope
 from forcepool.collector.log_worker import LogWorker
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool
@@ -135,31 +132,18 @@ class JobProcess:
             self._process.wait()
 
 
-class _ForwardedStop:
+class _ForwardedStop(StopSignalScope):
     """While a run of jobs is on: SIGINT, SIGTERM and SIGHUP are passed on to every job, and no new object starts."""
 
     def __init__(self, jobs: list[JobProcess]) -> None:
+        super().__init__()
         self.jobs = jobs
-        self.requested = False
-        self._previous: dict[int, Any] = {}
 
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
+    def handle(self, signum: int) -> None:
         if not self.requested:
             _log.warning("stopping: each job finishes its object in order; interrupt again to stop at once")
-        self.requested = True
         for job in self.jobs:
             job.signal(signum)
-
-    def __enter__(self) -> _ForwardedStop:
-        if threading.current_thread() is threading.main_thread():
-            for sig in STOP_SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        for sig, previous in self._previous.items():
-            signal.signal(sig, previous)
 
 
 def _next_object(pending: deque[CatalogObject], pool: Pool, setup: CatalogRunSetup, skip_measured: bool,

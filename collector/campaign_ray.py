@@ -18,10 +18,7 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
-import threading
 from collections import deque
-from types import FrameType, TracebackType
 from typing import Any
 
 from forcepool.collector.catalog_campaign import (
@@ -35,7 +32,7 @@ from forcepool.collector.catalog_campaign import (
     session_outcome,
     skipped_outcome,
 )
-from forcepool.collector.interrupts import STOP_SIGNALS, OperatorInterrupt
+from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope, stop_reason
 from forcepool.collector.log_worker import LogWorker
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool
@@ -74,34 +71,20 @@ class CampaignActor:
         self.log_worker.shutdown()
 
 
-class _StopRequest:
-    """While a Ray run is on: SIGINT, SIGTERM and SIGHUP ask every actor to stop in order."""
+class _StopRequest(StopSignalScope):
+    """While a Ray run is on: SIGINT, SIGTERM and SIGHUP ask every actor to stop in order; a second stops at once."""
 
     def __init__(self, actors: list[Any]) -> None:
+        super().__init__()
         self.actors = actors
-        self.requested = False
-        self._previous: dict[int, Any] = {}
 
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
+    def handle(self, signum: int) -> None:
         if self.requested:
             raise KeyboardInterrupt
-        self.requested = True
-        reason = ("interrupted by the operator (Ctrl-C)" if signum == signal.SIGINT
-                  else f"stopped by {signal.Signals(signum).name}")
+        reason = stop_reason(signum)
         _log.warning("%s: each job finishes its object in order; interrupt again to stop at once", reason)
         for actor in self.actors:
             actor.stop.remote(reason)
-
-    def __enter__(self) -> _StopRequest:
-        if threading.current_thread() is threading.main_thread():
-            for sig in STOP_SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        for sig, previous in self._previous.items():
-            signal.signal(sig, previous)
 
 
 def _import_ray() -> Any:

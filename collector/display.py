@@ -14,7 +14,7 @@ from forcepool.collector.campaign import CampaignResult, TrialSummary
 from forcepool.collector.live_panel import LivePanel
 from forcepool.collector.machine_io import Observation
 from forcepool.collector.trial_machine import MeasurementMachine
-from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
+from forcepool.datasets.records import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 
 
 @dataclass

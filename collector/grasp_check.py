@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from forcepool.collector.campaign import physical_object, utc_now
+from forcepool.collector.campaign import measurement_fields, physical_object, utc_now
 from forcepool.collector.fixed_force_lift import DID_NOT_HOLD, FixedForceLift, LiftOutcome, LiftResult
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
@@ -187,12 +187,7 @@ def run_grasp_check(
         f"grasp check {builder.check_id} of {obj.id!r}",
         format_version=CHECK_FORMAT_VERSION,
         check_id=builder.check_id,
-        object=obj.to_dict(),
-        protocol=params.as_record(),
-        rig=rig_record,
-        seed=seed,
-        started_at=started_at,
-        ended_at=utc_now(),
+        **measurement_fields(obj, params, rig_record, seed, started_at),
         commanded_force_n=force_n,
         hold_s=hold_s,
         f_star_n=reference_n,

@@ -14,6 +14,7 @@ import logging
 import signal
 import threading
 from types import FrameType, TracebackType
+from typing import Self
 
 _log = logging.getLogger(__name__)
 
@@ -22,24 +23,31 @@ _log = logging.getLogger(__name__)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-class OperatorInterrupt:
-    """A context manager that installs the polled handler of STOP_SIGNALS (in the main thread; elsewhere it does
-    nothing). :attr:`reason` says which signal asked."""
+def stop_reason(signum: int) -> str:
+    """What a stop signal means, in the words a session records."""
+    if signum == signal.SIGINT:
+        return "interrupted by the operator (Ctrl-C)"
+    return f"stopped by {signal.Signals(signum).name}"
+
+
+class StopSignalScope:
+    """Base of the handlers of STOP_SIGNALS: installed for a ``with`` block (in the main thread; elsewhere nothing
+    is installed), the previous handlers restored after it. A subclass says what a signal does in :meth:`handle`;
+    :attr:`requested` is set by the first."""
 
     def __init__(self) -> None:
         self.requested = False
-        self.reason = "interrupted by the operator (Ctrl-C)"
         self._previous: dict[int, object] = {}
 
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        if signum != signal.SIGINT:
-            self.reason = f"stopped by {signal.Signals(signum).name}"
-        _log.warning("%s: finishing in order (stop, lower, open); interrupt again to stop at once", self.reason)
+    def handle(self, signum: int) -> None:
+        """What one stop signal does (``requested`` is still as it was before this signal)."""
+        raise NotImplementedError
 
-    def __enter__(self) -> "OperatorInterrupt":
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.handle(signum)
+        self.requested = True
+
+    def __enter__(self) -> Self:
         if threading.current_thread() is threading.main_thread():
             for sig in STOP_SIGNALS:
                 self._previous[sig] = signal.signal(sig, self._handle)
@@ -51,3 +59,18 @@ class OperatorInterrupt:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)  # type: ignore[arg-type]
         self._previous = {}
+
+
+class OperatorInterrupt(StopSignalScope):
+    """The polled stop of a campaign or a teleop session: the first stop signal sets :attr:`requested` (the loop
+    aborts in order), a second raises KeyboardInterrupt at once. :attr:`reason` says which signal asked."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reason = stop_reason(signal.SIGINT)
+
+    def handle(self, signum: int) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.reason = stop_reason(signum)
+        _log.warning("%s: finishing in order (stop, lower, open); interrupt again to stop at once", self.reason)

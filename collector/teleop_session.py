@@ -38,7 +38,7 @@ from forcepool.collector.teleop_display import TeleopDisplay
 from forcepool.collector.teleop_evidence import Evidence, LiftResult, LiftStatus
 from forcepool.collector.teleop_input import OperatorInput
 from forcepool.collector.teleop_loop import TeleopContext, _TeleopLoop
-from forcepool.collector.teleop_record import TeleopStatus, _record_after_error, _session_record
+from forcepool.collector.teleop_record import TeleopStatus, record_after_error, session_record
 from forcepool.collector.trial import emergency_release
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool, SessionBuilder
@@ -116,8 +116,7 @@ def run_teleop(
     except BaseException as error:
         if not released:  # the log writer or the interrupt handler failed to start or stop
             emergency_release(rig)
-        _record_after_error(obj, params, teleop, seed, note, ctx.started_at, machine, loop, ctx.session, source,
-                            error)
+        record_after_error(ctx, machine, loop, error)
         raise
     return _recorded(ctx, machine, loop, pool_existed, interrupted)
 
@@ -135,8 +134,7 @@ def _recorded(ctx: TeleopContext, machine: TeleopMachine, loop: _TeleopLoop, poo
                               machine.fault, interrupted)
     else:
         status = TeleopStatus.MEASURED if accepted else TeleopStatus.ABORTED
-        record = _session_record(obj, ctx.params, ctx.teleop, ctx.seed, ctx.note, ctx.started_at, machine, loop,
-                                 ctx.source, status, reason)
+        record = session_record(ctx, machine, loop, status, reason)
         session_dir = ctx.session.commit(record)
         result = TeleopResult(obj.id, status, accepted.f_star_n if accepted else None, reason, machine.lifts,
                               accepted, session_dir, machine.fault, interrupted)

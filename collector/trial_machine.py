@@ -32,6 +32,7 @@ from forcepool.collector.machine_io import (
     ZeroTactile,
 )
 from forcepool.collector.params import ProtocolParams
+from forcepool.collector.tightening import tightening_rule
 from forcepool.datasets.records import SessionStatus
 
 
@@ -338,6 +339,7 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
         self._above_since_s: float | None = None
         self._settle_samples: list[tuple[float, float]] = []
         self._watch = GripWatch(params)
+        self._tightening = tightening_rule(params)
         # The close settles at the start force; it never opens faster than it closes.
         self._hold = ForceHold(params.force_hold(params.close_speed_mm_s, params.close_speed_mm_s),
                                params.force_limit_n, open_gap_mm, min_gap_mm)
@@ -500,7 +502,7 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
                 self._fail(Outcome.FORCE_LIMIT, "still slipping with the gripper fully closed", obs)
                 return True
             self._tightenings += 1
-            self._command_gap(max(self.min_gap_mm, self._gap_command_mm - p.tighten_step_mm))
+            self._command_gap(max(self.min_gap_mm, self._tightening.tightened_gap_mm(self._gap_command_mm, obs)))
             self._event(
                 obs, "tighten", f"tighten to {self._gap_command_mm:.2f} mm",
                 gap_mm=self._gap_command_mm, tightenings=self._tightenings,

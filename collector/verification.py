@@ -18,13 +18,10 @@ from typing import Callable
 
 from forcepool.collector.fixed_force_lift import DID_NOT_HOLD, LiftOutcome
 from forcepool.collector.params import ProtocolParams
-from forcepool.datasets.records import Verification, VerificationLift
+from forcepool.datasets.records import FAILED_BELOW_F_STAR, HELD_AT_F_STAR, Verification, VerificationLift
 
 _EPS_N = 1e-6
 
-#: The evidence roles of a verification lift in the session record (the same words as teleoperation's).
-HELD_AT_F_STAR = "held_at_f_star"
-FAILED_BELOW_F_STAR = "failed_below_f_star"
 
 
 class LabelSearch:

@@ -63,6 +63,12 @@ TELEOP_SOURCE = "teleop"
 IMPORTED_SOURCE = "imported"
 
 
+#: The evidence roles of a lift in a session record (a verification lift's, a teleop lift's): the lift that held at
+#: F*, and the one one force step below that did not hold.
+HELD_AT_F_STAR = "held_at_f_star"
+FAILED_BELOW_F_STAR = "failed_below_f_star"
+
+
 class SessionStatus(StrEnum):
     """How a session ended; stored as its plain value in session.json (a StrEnum is a str, so it compares and
     serialises as one). ``MEASURED`` is also the outcome of a trial that found its force."""

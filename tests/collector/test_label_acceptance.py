@@ -15,10 +15,9 @@ import pytest
 
 from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
-from forcepool.collector.verification import FAILED_BELOW_F_STAR, HELD_AT_F_STAR
 from forcepool.datasets.known_need import CLEARANCE_N, STEP_N, KnownNeedObject, known_need_objects
 from forcepool.datasets.pool import Pool
-from forcepool.datasets.records import SessionStatus
+from forcepool.datasets.records import FAILED_BELOW_F_STAR, HELD_AT_F_STAR, SessionStatus
 from forcepool.drivers.registry import open_rig
 
 pytestmark = pytest.mark.physics
