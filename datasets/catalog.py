@@ -22,15 +22,16 @@ naming the file, the object and the field.
 from __future__ import annotations
 
 import difflib
-import math
 import re
 import tomllib
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar, Literal, get_args
+
+from pydantic import Field, PositiveFloat, field_validator, model_validator
 
 from forcepool.protocols.errors import ConfigurationError
+from forcepool.protocols.validation import ListAsTuple, SettingsModel, validate_model
 
 __all__ = [
     "CATEGORIES",
@@ -43,8 +44,10 @@ __all__ = [
 ]
 
 #: The six object categories of the Exp-Force paper.
-CATEGORIES: tuple[str, ...] = ("fragile-light", "fragile-heavy", "cuboid", "cylinder", "bottle", "odd")
+Category = Literal["fragile-light", "fragile-heavy", "cuboid", "cylinder", "bottle", "odd"]
+CATEGORIES: tuple[str, ...] = get_args(Category)
 #: Shapes the simulation can build, with the number of sizes each takes.
+Shape = Literal["box", "cylinder", "sphere"]
 SHAPES: dict[str, int] = {"box": 3, "cylinder": 2, "sphere": 1}
 _SIZE_NAMES: dict[str, str] = {"box": "[x, y, z]", "cylinder": "[diameter, height]", "sphere": "[diameter]"}
 #: The physical ranges of what the pool holds about an object: every entry point (catalog, session, import)
@@ -54,14 +57,11 @@ MAX_FORCE_N = 200.0
 #: An object id: a slug that is also a folder name in the pool, so it has a length that every file system takes.
 OBJECT_ID_MAX_CHARS = 64
 OBJECT_ID_RE = re.compile(r"^[a-z0-9][a-z0-9_-]{0,%d}$" % (OBJECT_ID_MAX_CHARS - 1))
-_REQUIRED = ("id", "name", "category", "mass_g", "shape", "size_mm", "friction")
-_OPTIONAL = ("description", "crush_force_n", "rgba")
 _DEFAULT_RGBA: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
 BUILTIN_NAME = "objects.toml"
 
 
-@dataclass(frozen=True)
-class CatalogObject:
+class CatalogObject(SettingsModel):
     """One object of the catalog.
 
     Attributes:
@@ -78,16 +78,48 @@ class CatalogObject:
         rgba: colour for rendering, 4 floats in 0..1.
     """
 
+    what: ClassVar[str] = "catalog object"
+    noun: ClassVar[str] = "field"
+
     id: str
     name: str
-    category: str
-    mass_g: float
-    shape: str
-    size_mm: tuple[float, ...]
-    friction: float
+    category: Category
+    mass_g: float = Field(gt=0, le=MAX_MASS_G)
+    shape: Shape
+    size_mm: Annotated[tuple[PositiveFloat, ...], ListAsTuple]
+    friction: float = Field(gt=0)
     description: str = ""
-    crush_force_n: float | None = None
-    rgba: tuple[float, float, float, float] = _DEFAULT_RGBA
+    crush_force_n: float | None = Field(None, gt=0)
+    rgba: Annotated[tuple[float, ...], ListAsTuple] = _DEFAULT_RGBA
+
+    @field_validator("id")
+    @classmethod
+    def _slug(cls, object_id: str) -> str:
+        if not OBJECT_ID_RE.match(object_id):
+            raise ValueError("must be a slug of lower-case letters, digits, '_' and '-', at most "
+                             f"{OBJECT_ID_MAX_CHARS} characters")
+        return object_id
+
+    @field_validator("name")
+    @classmethod
+    def _named(cls, name: str) -> str:
+        if not name.strip():
+            raise ValueError("must not be empty")
+        return name.strip()
+
+    @field_validator("rgba")
+    @classmethod
+    def _colour(cls, rgba: tuple[float, ...]) -> tuple[float, ...]:
+        if len(rgba) != 4 or any(not 0.0 <= value <= 1.0 for value in rgba):
+            raise ValueError("must be 4 numbers in 0..1")
+        return rgba
+
+    @model_validator(mode="after")
+    def _sized_for_its_shape(self) -> CatalogObject:
+        if len(self.size_mm) != SHAPES[self.shape]:
+            raise ValueError(f"size_mm of a {self.shape} must be {_SIZE_NAMES[self.shape]} ({SHAPES[self.shape]} "
+                             f"numbers), got {len(self.size_mm)}")
+        return self
 
     @property
     def grasp_width_mm(self) -> float:
@@ -106,7 +138,7 @@ class CatalogObject:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready snapshot of this object (lists instead of tuples), as stored in a pool session."""
-        d = asdict(self)
+        d = self.model_dump()
         d["size_mm"] = list(self.size_mm)
         d["rgba"] = list(self.rgba)
         return d
@@ -160,81 +192,11 @@ def _fail(source: str, where: str, message: str) -> ConfigurationError:
     return ConfigurationError(f"{source}: {where}: {message}")
 
 
-def _number(source: str, where: str, field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(source, where, f"field {field!r} must be a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
-        raise _fail(source, where, f"field {field!r} must be finite, got {value!r}")
-    return float(value)
-
-
-def _positive(source: str, where: str, field: str, value: Any) -> float:
-    number = _number(source, where, field, value)
-    if number <= 0:
-        raise _fail(source, where, f"field {field!r} must be > 0, got {value!r}")
-    return number
-
-
-def _string(source: str, where: str, field: str, value: Any) -> str:
-    if not isinstance(value, str):
-        raise _fail(source, where, f"field {field!r} must be a string, got {type(value).__name__} {value!r}")
-    return value
-
-
 def _parse_object(source: str, index: int, table: Any) -> CatalogObject:
     where = f"object #{index}"
-    if not isinstance(table, dict):
-        raise _fail(source, where, f"must be a table, got {type(table).__name__}")
-    if isinstance(table.get("id"), str):
+    if isinstance(table, dict) and isinstance(table.get("id"), str):
         where = f"object #{index} ({table['id']!r})"
-    unknown = sorted(set(table) - set(_REQUIRED) - set(_OPTIONAL))
-    if unknown:
-        raise _fail(source, where, f"unknown field(s) {', '.join(map(repr, unknown))}; "
-                                   f"known fields: {', '.join(_REQUIRED + _OPTIONAL)}")
-    for field in _REQUIRED:
-        if field not in table:
-            raise _fail(source, where, f"missing field {field!r}")
-
-    object_id = _string(source, where, "id", table["id"])
-    if not OBJECT_ID_RE.match(object_id):
-        raise _fail(source, where, "field 'id' must be a slug of lower-case letters, digits, '_' and '-', "
-                                   f"at most {OBJECT_ID_MAX_CHARS} characters")
-    name = _string(source, where, "name", table["name"]).strip()
-    if not name:
-        raise _fail(source, where, "field 'name' must not be empty")
-    category = _string(source, where, "category", table["category"])
-    if category not in CATEGORIES:
-        raise _fail(source, where, f"field 'category' must be one of {', '.join(CATEGORIES)}; got {category!r}")
-    mass_g = _positive(source, where, "mass_g", table["mass_g"])
-    if mass_g > MAX_MASS_G:
-        raise _fail(source, where, f"field 'mass_g' must be at most {MAX_MASS_G:g} g, got {mass_g:g}")
-    shape = _string(source, where, "shape", table["shape"])
-    if shape not in SHAPES:
-        raise _fail(source, where, f"field 'shape' must be one of {', '.join(SHAPES)}; got {shape!r}")
-    raw_size = table["size_mm"]
-    if not isinstance(raw_size, list):
-        raise _fail(source, where, f"field 'size_mm' must be a list of numbers, got {type(raw_size).__name__}")
-    if len(raw_size) != SHAPES[shape]:
-        raise _fail(source, where, f"field 'size_mm' of a {shape} must be {_SIZE_NAMES[shape]} "
-                                   f"({SHAPES[shape]} numbers), got {len(raw_size)}")
-    size_mm = tuple(_positive(source, where, f"size_mm[{i}]", v) for i, v in enumerate(raw_size))
-    friction = _positive(source, where, "friction", table["friction"])
-    description = _string(source, where, "description", table.get("description", ""))
-    crush_force_n = None
-    if "crush_force_n" in table:
-        crush_force_n = _positive(source, where, "crush_force_n", table["crush_force_n"])
-    rgba = _DEFAULT_RGBA
-    if "rgba" in table:
-        raw_rgba = table["rgba"]
-        if not isinstance(raw_rgba, list) or len(raw_rgba) != 4:
-            raise _fail(source, where, f"field 'rgba' must be a list of 4 numbers in 0..1, got {raw_rgba!r}")
-        values = tuple(_number(source, where, f"rgba[{i}]", v) for i, v in enumerate(raw_rgba))
-        if any(not 0.0 <= v <= 1.0 for v in values):
-            raise _fail(source, where, f"field 'rgba' values must be in 0..1, got {raw_rgba!r}")
-        rgba = values  # type: ignore[assignment]
-    return CatalogObject(id=object_id, name=name, category=category, mass_g=mass_g, shape=shape,
-                         size_mm=size_mm, friction=friction, description=description,
-                         crush_force_n=crush_force_n, rgba=rgba)
+    return validate_model(CatalogObject, table, f"{source}: {where}", noun="field")
 
 
 def parse_catalog_text(text: str, source: str = "<string>") -> Catalog:

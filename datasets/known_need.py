@@ -13,7 +13,7 @@ import math
 import random
 from dataclasses import dataclass
 
-from forcepool.datasets.catalog import CatalogObject
+from forcepool.datasets.catalog import CatalogObject, Shape
 
 GRAVITY_M_S2 = 9.81
 STEP_N = 0.25
@@ -23,7 +23,7 @@ MASS_RANGE_G = (1.0, 1500.0)
 FRICTION_RANGE = (0.04, 3.0)
 #: The highest need drawn, in N (see the module docstring).
 MAX_NEED_N = 6.0
-SHAPES = ("sphere", "cylinder", "box")
+SHAPES: tuple[Shape, ...] = ("sphere", "cylinder", "box")
 
 
 @dataclass(frozen=True)

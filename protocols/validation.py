@@ -89,7 +89,7 @@ def validate_model(model: type[ModelT], values: Mapping[str, Any], where: str,
     """``model`` built from ``values``; a bad or unknown value raises ``error`` with one line naming ``where``
     (a file and table, such as ``rig file bench.toml [gripper]``) and the field."""
     if not isinstance(values, Mapping):
-        raise error(f"{where}: must be a table of settings, got {type(values).__name__}")
+        raise error(f"{where}: must be a table of {noun}s, got {type(values).__name__}")
     try:
         return model.model_validate(dict(values))
     except ValidationError as exc:

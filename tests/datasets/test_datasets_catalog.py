@@ -87,20 +87,20 @@ crush_force_n = 50
 @pytest.mark.parametrize(
     ("replace", "by", "expected"),
     [
-        ('mass_g = 100', 'mass_g = -5', r"'my_box'.*'mass_g' must be > 0"),
-        ('mass_g = 100', 'mass_g = "heavy"', r"'my_box'.*'mass_g' must be a number, got str"),
-        ('mass_g = 100', 'mass_g = true', r"'mass_g' must be a number, got bool"),
-        ('mass_g = 100\n', '', r"'my_box'.*missing field 'mass_g'"),
-        ('category = "cuboid"', 'category = "blob"', r"'category' must be one of .*got 'blob'"),
-        ('shape = "box"', 'shape = "torus"', r"'shape' must be one of box, cylinder, sphere"),
-        ('size_mm = [40, 50, 60]', 'size_mm = [40, 50]', r"'size_mm' of a box must be \[x, y, z\]"),
-        ('size_mm = [40, 50, 60]', 'size_mm = [40, 0, 60]', r"'size_mm\[1\]' must be > 0"),
-        ('friction = 0.8', 'friction = 0', r"'friction' must be > 0"),
-        ('friction = 0.8', 'friction = 0.8\ncolour = "red"', r"unknown field\(s\) 'colour'"),
-        ('friction = 0.8', 'friction = 0.8\nrgba = [1, 2, 3, 4]', r"'rgba' values must be in 0..1"),
-        ('friction = 0.8', 'friction = 0.8\nrgba = [1, 1]', r"'rgba' must be a list of 4"),
-        ('id = "my_box"', 'id = "My Box"', r"object #0.*'id' must be a slug"),
-        ('id = "my_box"\n', '', r"object #0: missing field 'id'"),
+        ('mass_g = 100', 'mass_g = -5', r"'my_box'.*mass_g = -5: must be greater than 0"),
+        ('mass_g = 100', 'mass_g = "heavy"', r"'my_box'.*mass_g = 'heavy': must be a valid number"),
+        ('mass_g = 100', 'mass_g = true', r"mass_g = True: must be a valid number"),
+        ('mass_g = 100\n', '', r"'my_box'.*the field 'mass_g' is required"),
+        ('category = "cuboid"', 'category = "blob"', r"category = 'blob': must be 'fragile-light', .* or 'odd'"),
+        ('shape = "box"', 'shape = "torus"', r"shape = 'torus': must be 'box', 'cylinder' or 'sphere'"),
+        ('size_mm = [40, 50, 60]', 'size_mm = [40, 50]', r"size_mm of a box must be \[x, y, z\]"),
+        ('size_mm = [40, 50, 60]', 'size_mm = [40, 0, 60]', r"size_mm\[1\] = 0: must be greater than 0"),
+        ('friction = 0.8', 'friction = 0', r"friction = 0: must be greater than 0"),
+        ('friction = 0.8', 'friction = 0.8\ncolour = "red"', r"unknown field 'colour'"),
+        ('friction = 0.8', 'friction = 0.8\nrgba = [1, 2, 3, 4]', r"rgba = \[1, 2, 3, 4\]: must be 4 numbers in 0..1"),
+        ('friction = 0.8', 'friction = 0.8\nrgba = [1, 1]', r"rgba = \[1, 1\]: must be 4 numbers in 0..1"),
+        ('id = "my_box"', 'id = "My Box"', r"object #0.*id = 'My Box': must be a slug"),
+        ('id = "my_box"\n', '', r"object #0: the field 'id' is required"),
     ],
 )
 def test_bad_values_are_one_clear_error(tmp_path: Path, replace: str, by: str, expected: str) -> None:
@@ -123,5 +123,5 @@ def test_malformed_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigurationError, match="cannot read catalog file"):
         load_catalog([tmp_path / "missing.toml"])
     # The second object is the bad one: the error names its index and id.
-    with pytest.raises(ConfigurationError, match=r"object #1 \('other'\).*'friction'"):
+    with pytest.raises(ConfigurationError, match=r"object #1 \('other'\).*friction"):
         load_catalog([write(tmp_path, GOOD + GOOD.replace("my_box", "other").replace("0.8", "-1"))])
