@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import typer
-from typer.core import TyperCommand, TyperGroup
+from typer.core import TyperGroup
 
 from forcepool.collector.cli.exit_codes import EXIT_CODES_HELP, EXIT_INTERRUPTED
 
@@ -29,8 +29,8 @@ class LazyCommand:
 
 #: Every command, in the order `collect --help` lists them.
 COMMANDS: dict[str, LazyCommand] = {
-    "run": LazyCommand("forcepool.collector.cli.run:run", "Measure one object's minimum grasp force F* and add the "
-                       "session to the pool."),
+    "run": LazyCommand("forcepool.collector.cli.run:run", "Measure the minimum grasp force F* of one object, several "
+                       "or a whole catalog (--all, --jobs), one session each in the pool."),
     "doctor": LazyCommand("forcepool.collector.cli.doctor:doctor", "Check each device of a rig: found or not, model "
                           "and firmware, stream rate, last error, and what to try."),
     "teleop": LazyCommand("forcepool.collector.cli.teleop:teleop_command", "Find an object's F* by hand: an "
@@ -57,8 +57,6 @@ COMMANDS: dict[str, LazyCommand] = {
 class LazyGroup(TyperGroup):
     """The top-level group: lists :data:`COMMANDS` without importing them, imports one when it is run."""
 
-    _listing_only = False
-
     def list_commands(self, ctx: Any) -> list[str]:
         return list(COMMANDS)
 
@@ -66,8 +64,6 @@ class LazyGroup(TyperGroup):
         entry = COMMANDS.get(cmd_name)
         if entry is None:
             return None
-        if self._listing_only:  # the help's command list needs the name and the help, not the command
-            return TyperCommand(name=cmd_name, help=entry.help, short_help=entry.help)
         module_name, _, attribute = entry.target.partition(":")
         target = getattr(importlib.import_module(module_name), attribute)
         if isinstance(target, typer.Typer):  # a command group, even with a single subcommand
@@ -81,11 +77,24 @@ class LazyGroup(TyperGroup):
         return command
 
     def format_help(self, ctx: Any, formatter: Any) -> None:
-        self._listing_only = True
-        try:
-            super().format_help(ctx, formatter)
-        finally:
-            self._listing_only = False
+        """The top-level help, drawn with rich alone: typer's own help renderer imports a markdown parser and
+        pygments (0.15 s), which would make `collect --help` wait for them."""
+        from rich import box
+        from rich.console import Console
+        from rich.panel import Panel
+        from rich.table import Table
+
+        console = Console()
+        console.print(f"\n Usage: {ctx.command_path} [OPTIONS] COMMAND [ARGS]...\n")
+        console.print(f" {self.help}\n", highlight=False)
+        for title, rows in (("Options", [("--help", "Show this message and exit.")]),
+                            ("Commands", [(name, entry.help) for name, entry in COMMANDS.items()])):
+            grid = Table.grid(padding=(0, 3))
+            grid.add_column(style="bold cyan", no_wrap=True)
+            grid.add_column()
+            for name, text in rows:
+                grid.add_row(name, text)
+            console.print(Panel(grid, title=title, title_align="left", border_style="dim", box=box.ROUNDED))
 
 
 app = typer.Typer(
