@@ -376,6 +376,22 @@ class SessionBatch:
 
 
 
+def _leaves_directory(directory: Path, relative: str) -> bool:
+    """Whether the stored path ``relative`` leads out of ``directory``. A plain relative path with no ``..`` and no
+    link on the way stays inside by construction (two lstat calls, not a realpath of the whole absolute path, which
+    at 10,000 sessions was the dearest part of reading a pool); anything else is resolved and compared."""
+    parts = Path(relative).parts
+    if not Path(relative).is_absolute() and ".." not in parts:
+        current = directory
+        for part in parts:
+            current = current / part
+            if current.is_symlink():
+                break
+        else:
+            return False
+    return not (directory / relative).resolve().is_relative_to(directory.resolve())
+
+
 def read_session_file(path: Path) -> tuple[dict[str, Any], Session]:
     """A session.json as stored (a dict) and as its record, validated (its paths relative, inside its directory);
     PoolError naming the file and the field otherwise. Files of every format version up to FORMAT_VERSION read."""
@@ -438,12 +454,21 @@ class Pool:
         return self._object_ids(self._unfinished_batch_sessions())
 
     def _object_ids(self, hidden: set[str]) -> list[str]:
+        return list(self._session_dirs_by_object(hidden))
+
+    def _session_dirs_by_object(self, hidden: set[str]) -> dict[str, list[Path]]:
+        """Every object with a committed session, by id (sorted), with its session directories (sorted)."""
         self._check_root()
         objects = self.root / OBJECTS_DIR
         if not objects.is_dir():
-            return []
-        return sorted(p.name for p in list_dir(objects)
-                      if OBJECT_ID_RE.match(p.name) and self._session_dirs(p.name, hidden))
+            return {}
+        found = {}
+        for object_dir in sorted(list_dir(objects)):
+            if OBJECT_ID_RE.match(object_dir.name):
+                session_dirs = self._session_dirs(object_dir.name, hidden)
+                if session_dirs:
+                    found[object_dir.name] = session_dirs
+        return found
 
     def _unfinished_batch_sessions(self) -> set[str]:
         """Ids of the sessions of batches not finished yet: hidden, so that a batch shows all or nothing."""
@@ -467,9 +492,8 @@ class Pool:
             raise PoolError(f"{path}: session_id {stored.get('session_id')!r} does not match its directory")
         if session.object_id != object_id:
             raise PoolError(f"{path}: object id {session.object_id!r} does not match its directory")
-        root = directory.resolve()
         for field, value in session.paths():
-            if value is not None and not (directory / value).resolve().is_relative_to(root):
+            if value is not None and _leaves_directory(directory, value):
                 raise PoolError(f"{path}: {field} = {value!r}: leads out of the session directory")
         return SessionRecord(session_id=directory.name, object_id=object_id, dir=directory, record=stored,
                              data=session)
@@ -483,8 +507,9 @@ class Pool:
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
         hidden = self._unfinished_batch_sessions()
-        ids = self._object_ids(hidden) if object_id is None else [object_id]
-        records = [self._load(oid, d) for oid in ids for d in self._session_dirs(oid, hidden)]
+        by_object = (self._session_dirs_by_object(hidden) if object_id is None
+                     else {object_id: self._session_dirs(object_id, hidden)})
+        records = [self._load(oid, d) for oid, dirs in by_object.items() for d in dirs]
         records.sort(key=lambda r: (r.session_id, r.object_id))
         return records
 

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from forcepool.datasets.descriptions import latest_descriptions
-from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool import Pool, SessionRecord
 from forcepool.datasets.records import SessionStatus
 from forcepool.protocols.errors import PoolError
 
@@ -38,9 +38,12 @@ def load_pool_table(root: Path) -> pd.DataFrame:
     if not pool.root.exists():
         raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
     described = latest_descriptions(pool.root)
+    by_object: dict[str, list[SessionRecord]] = {}
+    for session in pool.sessions():  # one pass over the pool; oldest first within each object
+        by_object.setdefault(session.object_id, []).append(session)
     rows = []
-    for object_id in pool.object_ids():
-        sessions = pool.sessions(object_id)
+    for object_id in sorted(by_object):
+        sessions = by_object[object_id]
         measured = [s for s in sessions if s.status == SessionStatus.MEASURED]
         if not measured:
             continue
