@@ -31,10 +31,9 @@ from forcepool.collector.catalog_campaign import (
     ObjectOutcome,
     ProgressCallback,
     TrialEndCallback,
-    already_measured,
     error_outcome,
     measure_object,
-    skipped_outcome,
+    next_to_measure,
 )
 from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope
 from forcepool.collector.log_worker import LogWorker
@@ -146,18 +145,6 @@ class _ForwardedStop(StopSignalScope):
             job.signal(signum)
 
 
-def _next_object(pending: deque[CatalogObject], pool: Pool, setup: CatalogRunSetup, skip_measured: bool,
-                 report: Callable[[ObjectOutcome], None]) -> CatalogObject | None:
-    """The next object to send to a job; those --skip-measured skips are reported as skipped on the way."""
-    while pending:
-        obj = pending.popleft()
-        done_in = already_measured(pool, obj.id, setup.params) if skip_measured else None
-        if done_in is None:
-            return obj
-        report(skipped_outcome(obj.id, done_in))
-    return None
-
-
 def measure_in_jobs(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: int, *, skip_measured: bool,
                     on_outcome: ProgressCallback | None = None,
                     on_trial_end: TrialEndCallback | None = None) -> CatalogRunResult:
@@ -173,7 +160,7 @@ def measure_in_jobs(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: 
         run.add(outcome, on_outcome)
 
     def next_object() -> CatalogObject | None:
-        return None if stop.requested else _next_object(pending, pool, setup, skip_measured, report)
+        return None if stop.requested else next_to_measure(pending, pool, setup.params, skip_measured, report)
 
     workers: list[JobProcess] = []
     with _ForwardedStop(workers) as stop:

@@ -26,11 +26,10 @@ from forcepool.collector.catalog_campaign import (
     CatalogRunSetup,
     ObjectOutcome,
     ProgressCallback,
-    already_measured,
     error_outcome,
     measure_object,
+    next_to_measure,
     session_outcome,
-    skipped_outcome,
 )
 from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope, stop_reason
 from forcepool.collector.log_worker import LogWorker
@@ -141,13 +140,10 @@ class _RayRun:
         self.running[actor.measure.remote(obj)] = (actor, obj, attempt, self._sessions_of(obj.id))
 
     def _next_object(self) -> CatalogObject | None:
-        while self.pending and not (self.stop is not None and self.stop.requested):
-            obj = self.pending.popleft()
-            done_in = already_measured(self.pool, obj.id, self.setup.params) if self.skip_measured else None
-            if done_in is None:
-                return obj
-            self.result.add(skipped_outcome(obj.id, done_in), self.on_outcome)
-        return None
+        if self.stop is not None and self.stop.requested:
+            return None
+        return next_to_measure(self.pending, self.pool, self.setup.params, self.skip_measured,
+                               lambda outcome: self.result.add(outcome, self.on_outcome))
 
     def run(self) -> CatalogRunResult:
         """Measure every object; the outcomes as they end."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -38,6 +39,7 @@ __all__ = [
     "exit_code_for",
     "measure_object",
     "measure_here",
+    "next_to_measure",
 ]
 
 _log = logging.getLogger(__name__)
@@ -147,6 +149,19 @@ def already_measured(pool: Pool, object_id: str, params: ProtocolParams) -> Path
     if session is None or session.data.protocol != _as_stored(params.as_record()):
         return None
     return session.dir
+
+
+def next_to_measure(pending: deque[CatalogObject], pool: Pool, params: ProtocolParams, skip_measured: bool,
+                    report: Callable[[ObjectOutcome], None]) -> CatalogObject | None:
+    """The next of ``pending`` to hand to a job; those --skip-measured leaves out are reported as skipped on the
+    way. None when nothing is left."""
+    while pending:
+        obj = pending.popleft()
+        done_in = already_measured(pool, obj.id, params) if skip_measured else None
+        if done_in is None:
+            return obj
+        report(skipped_outcome(obj.id, done_in))
+    return None
 
 
 def _outcome(result: CampaignResult) -> ObjectOutcome:
