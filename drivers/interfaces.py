@@ -193,6 +193,20 @@ class Arm(Device):
     def read_height_mm(self) -> float:
         """The measured height now."""
 
+    #: The smallest vertical force (N) this arm tells apart from none: a weight change below it (an object lighter
+    #: than resolution / g) is "below resolution", not a mass. None for an arm that senses no force.
+    vertical_force_resolution_n: float | None = None
+
+    def read_vertical_force_n(self) -> float | None:
+        """The vertical force the arm carries now, in N, upward positive (the weight of the gripper and of what it
+        holds, plus a sensor's own constant offset), or None when this arm cannot sense it (the default).
+
+        An optional capability: the collector weighs an object as the difference of two readings, one with the
+        fingers open and free (the tare) and one with the object held still up high, so a constant offset (the
+        gripper's own weight, a sensor bias) cancels. A backend whose reading is noisy filters it itself.
+        """
+        return None
+
 
 class Clock(abc.ABC):
     """The rig's clock: the protocol runs on it, so simulated rigs run on simulated time."""

@@ -203,6 +203,15 @@ class SimArm(Arm):
         """The measured carriage height now, in mm above the grasp pose."""
         return self._world.measured_height_mm
 
+    #: 0.01 N, a weight of 1 g: the catalog gives masses to the gram, and the simulated carriage force weighs a
+    #: held object within 0.01 g for the objects under 100 g of the built-in catalog (benchmarks/mass_accuracy.py).
+    vertical_force_resolution_n = 0.01
+
+    def read_vertical_force_n(self) -> float:
+        """The force the carriage's lifting motor applies now, in N upward (the carriage, the pads and what they
+        hold, and whatever force accelerates them: read it with the carriage still)."""
+        return self._world.carriage_force_n
+
 
 class SimCamera(Camera):
     """The wrist camera: a top-down RGB render from above the pads (ER_TINY_RENDERER)."""

@@ -77,6 +77,10 @@ class SimWorld:
     _qd_right: float
     measured_gap_mm: float
     measured_height_mm: float
+    #: The force the carriage's lifting motor applied in the last step (N, upward positive): the weight of the
+    #: carriage, the pads and whatever they hold, plus the force that accelerates them. Read from the joint state
+    #: each step already reads, so it costs nothing extra.
+    carriage_force_n: float
 
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
         """Connect a DIRECT PyBullet client and build the table and the gripper (no object yet)."""
@@ -417,6 +421,7 @@ class SimWorld:
         c = self._client
         carriage, left, right = pb.getJointStates(self.gripper_id, _ALL_JOINTS, c)
         self._q_carriage, carriage_vel = carriage[0], carriage[1]
+        self.carriage_force_n = carriage[3]
         self._q_left, self._qd_left = left[0], left[1]
         self._q_right, self._qd_right = right[0], right[1]
         self.measured_gap_mm = (self._q_right - self._q_left) * 1e3 - self._pad_thickness_mm
