@@ -6,9 +6,11 @@ teleoperation speak it; the runner turns it into device calls.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any, ClassVar, Union
 
-__all__ = ["CaptureImage", "Command", "Event", "MoveArm", "Observation", "SetGap", "StopArm", "ZeroTactile"]
+__all__ = [
+    "CaptureImage", "Command", "Event", "MoveArm", "Observation", "SampleArmForce", "SetGap", "StopArm", "ZeroTactile",
+]
 
 
 @dataclass(frozen=True)
@@ -62,7 +64,19 @@ class CaptureImage:
     """Take the pre-grasp image."""
 
 
-Command = Union[SetGap, MoveArm, StopArm, ZeroTactile, CaptureImage]
+@dataclass(frozen=True)
+class SampleArmForce:
+    """Read the vertical force the arm carries now and keep it under ``phase`` (``tare``: the fingers open and
+    free; ``held``: the object held still up high); the difference weighs the object."""
+
+    phase: str
+
+    #: The phases the trial samples.
+    TARE: ClassVar[str] = "tare"
+    HELD: ClassVar[str] = "held"
+
+
+Command = Union[SetGap, MoveArm, StopArm, ZeroTactile, CaptureImage, SampleArmForce]
 
 
 @dataclass(frozen=True)

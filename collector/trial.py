@@ -13,7 +13,7 @@ writes one log per lift) subclasses :class:`TrialRunner` and fills in its hooks,
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Generic, Protocol, TypeVar
 
 import numpy as np
@@ -25,6 +25,7 @@ from forcepool.collector.machine_io import (
     Event,
     MoveArm,
     Observation,
+    SampleArmForce,
     SetGap,
     StopArm,
     ZeroTactile,
@@ -102,11 +103,14 @@ class RunnableMachine(Protocol[ResultT_co]):
 @dataclass
 class TrialRun(Generic[ResultT]):
     """A finished run: the machine's result and the pre-grasp image (None when the run ended before it).
-    stopped_at_once is True when a second interrupt stopped the devices at once and abandoned the machine."""
+    stopped_at_once is True when a second interrupt stopped the devices at once and abandoned the machine.
+    arm_forces_n holds the arm's vertical force (N) at each phase the machine sampled (SampleArmForce), for an arm
+    that senses it."""
 
     result: ResultT
     image: np.ndarray | None
     stopped_at_once: bool = False
+    arm_forces_n: dict[str, float] = field(default_factory=dict)
 
 
 #: Called with the latest observation and the machine, every few steps (a live display).
@@ -152,6 +156,7 @@ class TrialRunner:
         self.on_step = on_step
         self.display_every = max(1, display_every)
         self.image: np.ndarray | None = None
+        self.arm_forces_n: dict[str, float] = {}
         self._last: Observation | None = None
         self._fault: str | None = None
         self._last_read_error: str | None = None
@@ -195,12 +200,12 @@ class TrialRunner:
                     machine.abandon(last, "stopped at once by a second interrupt")
                     self._log_events(machine)
                     self._after_abandon(last)
-                    return TrialRun(machine.result, self.image, stopped_at_once=True)
+                    return TrialRun(machine.result, self.image, stopped_at_once=True, arm_forces_n=self.arm_forces_n)
                 if self.announces_stops:
                     _log.warning("interrupted: stopping the lift, lowering and opening before exit")
                 abort_requested = True
                 machine.request_abort("interrupted by the operator (Ctrl-C)")
-        return TrialRun(machine.result, self.image)
+        return TrialRun(machine.result, self.image, arm_forces_n=self.arm_forces_n)
 
     # -- hooks ------------------------------------------------------------------------------------------------------
 
@@ -281,6 +286,12 @@ class TrialRunner:
             elif isinstance(command, CaptureImage):
                 self.image = rig.camera.capture()
                 log.pregrasp_image(t_s, self.image)
+            elif isinstance(command, SampleArmForce):
+                force_n = rig.arm.read_vertical_force_n()
+                if force_n is not None:
+                    self.arm_forces_n[command.phase] = force_n
+                    log.event(t_s, "arm_force", f"arm force ({command.phase}): {force_n:.4f} N", phase=command.phase,
+                              force_n=force_n)
         except DeviceError as error:
             _log.error("%s failed: %s", type(command).__name__, error)
             self._fault = f"{type(command).__name__} failed: {type(error).__name__}: {error}"

@@ -27,6 +27,7 @@ from forcepool.collector.machine_io import (
     Event,
     MoveArm,
     Observation,
+    SampleArmForce,
     SetGap,
     StopArm,
     ZeroTactile,
@@ -369,7 +370,12 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
 
     def _on_enter(self, state: State) -> None:
         self._above_since_s = None
-        if state is State.CLOSING:
+        if state is State.CAPTURING:
+            # Zeroing is over: the fingers are open and free and the arm is still, so the arm carries the gripper
+            # alone. This is the tare of the weighing, not the closed grasp on the table: there the pads' friction
+            # carries an indeterminate part of the object's weight (up to 10 g on the built-in catalog).
+            self._pending.append(SampleArmForce(SampleArmForce.TARE))
+        elif state is State.CLOSING:
             self._hold.set_target(self.params.start_force_n, self._t_state_s)
         elif state is State.LIFTING:
             self._pending.append(MoveArm(self.params.lift_height_mm, self.params.lift_speed_mm_s))
@@ -460,6 +466,7 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
                 obs, "outcome", f"trial force {self._force_n:.3f} N after {self._watch.slip_events} slip events",
                 outcome=Outcome.MEASURED.value, force_n=self._force_n,
             )
+            self._pending.append(SampleArmForce(SampleArmForce.HELD))  # held still up high, slipping no more
             self._enter(State.LOWERING, obs)
 
     _handlers = {

@@ -10,7 +10,16 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from forcepool.collector.machine_io import CaptureImage, Command, MoveArm, Observation, SetGap, StopArm, ZeroTactile
+from forcepool.collector.machine_io import (
+    CaptureImage,
+    Command,
+    MoveArm,
+    Observation,
+    SampleArmForce,
+    SetGap,
+    StopArm,
+    ZeroTactile,
+)
 from forcepool.collector.trial_machine import TrialMachine
 
 
@@ -60,7 +69,7 @@ class Plant:
                 self.arm_target_mm, self.arm_speed_mm_s = command.height_mm, command.speed_mm_s
             elif isinstance(command, StopArm):
                 self.arm_target_mm = self.height_mm
-            elif not isinstance(command, (ZeroTactile, CaptureImage)):
+            elif not isinstance(command, (ZeroTactile, CaptureImage, SampleArmForce)):
                 raise AssertionError(f"unknown command {command}")
 
     def advance(self) -> None:

@@ -7,7 +7,15 @@ import math
 
 import pytest
 
-from forcepool.collector.machine_io import CaptureImage, MoveArm, Observation, SetGap, StopArm, ZeroTactile
+from forcepool.collector.machine_io import (
+    CaptureImage,
+    MoveArm,
+    Observation,
+    SampleArmForce,
+    SetGap,
+    StopArm,
+    ZeroTactile,
+)
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.trial_machine import Outcome, State, TrialMachine
 from forcepool.protocols.errors import ConfigurationError
@@ -57,6 +65,42 @@ def test_zeroing_happens_with_fingers_open(make_plant, run) -> None:
         plant.apply(commands)
         plant.advance()
     assert zero_t is not None
+
+
+def _arm_force_samples(machine: TrialMachine, plant) -> list[tuple[str, float, float, float, bool]]:
+    """Run the trial; each SampleArmForce as (phase, gap, height, grasp force, whether a MoveArm to 0 came before)."""
+    samples = []
+    lowering_sent = False
+    while not machine.done:
+        commands = machine.step(plant.observe())
+        for command in commands:
+            if isinstance(command, SampleArmForce):
+                samples.append((command.phase, plant.gap_mm, plant.height_mm, plant.force_n(), lowering_sent))
+            lowering_sent = lowering_sent or (isinstance(command, MoveArm) and command.height_mm < 50.0)
+        plant.apply(commands)
+        plant.advance()
+    return samples
+
+
+def test_the_arm_force_is_sampled_with_the_fingers_free_and_with_the_object_held_up_high(make_plant) -> None:
+    plant = make_plant(hold_force_n=1.6)
+    machine = machine_for(plant)
+    tare, held = _arm_force_samples(machine, plant)
+    assert machine.result.outcome is Outcome.MEASURED
+    phase, gap_mm, height_mm, force_n, _ = tare
+    assert phase == SampleArmForce.TARE
+    assert gap_mm >= 104.0 - 1.0 and height_mm == 0.0 and force_n == 0.0  # open, free, at the grasp pose
+    phase, gap_mm, height_mm, force_n, lowering_sent = held
+    assert phase == SampleArmForce.HELD
+    assert height_mm == pytest.approx(50.0, abs=0.5) and force_n >= 1.6 and not lowering_sent
+
+
+def test_a_trial_that_drops_the_object_samples_no_held_force(make_plant) -> None:
+    plant = make_plant(hold_force_n=0.5, drop_at_height_mm=20.0)
+    machine = machine_for(plant)
+    samples = _arm_force_samples(machine, plant)
+    assert machine.result.outcome is Outcome.DROPPED
+    assert [s[0] for s in samples] == [SampleArmForce.TARE]
 
 
 @pytest.mark.parametrize("hold_force_n", [0.2, 0.9, 2.0, 4.3, 7.9])
