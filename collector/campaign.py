@@ -24,6 +24,7 @@ import numpy as np
 from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
+from forcepool.collector.mass_estimate import MassEstimate, session_mass, trial_mass
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.collector.trial_machine import MeasurementMachine, Outcome, TrialMachine
@@ -54,6 +55,10 @@ class CampaignResult:
     session_dir: Path | None = None
     f_star_protocol_n: float | None = None
     verification: Verification | None = None
+    #: The object weighed on the arm (the median over the trials), None when the arm senses no force; beside the
+    #: catalog's mass (g).
+    mass: MassEstimate | None = None
+    catalog_mass_g: float | None = None
 
     @property
     def verified(self) -> bool:
@@ -180,6 +185,7 @@ def run_campaign(
         _conclude(result, params, interrupted or log_lost is not None)
         if log_lost is not None:
             result.failure_reason = f"a trial log was lost: {log_lost}"
+        result.mass, result.catalog_mass_g = session_mass(trials.mass_estimates), float(obj.mass_g)
         result.session_dir = session.commit(_session_record(result, obj, params, trials.rig_record, seed, started_at))
     if log_lost is not None:
         raise PoolError(f"{log_lost}; the trials before it are recorded in {result.session_dir}")
@@ -213,6 +219,9 @@ class _TrialRecorder:
         self.on_step = on_step
         self.rig_record = rig.describe()
         self.lifts: list[VerificationLift] = []
+        #: The object weighed in each trial that held it still up high (for an arm that senses its force).
+        self.mass_estimates: list[MassEstimate] = []
+        self._arm_forces_n: dict[str, float] = {}
         #: Set when an interrupt arrived while a finished run's log closed: stop once it is recorded.
         self.stopped_at_once = False
         # Logs stamp rig-clock seconds after this epoch: the wall time at which the rig clock read zero.
@@ -271,7 +280,8 @@ class _TrialRecorder:
         try:
             with _discarded_if_lost(log_path, *([image_path] if image_path else [])), \
                     self.log_worker.open(log_path, self.epoch_ns, metadata, image_path=image_path) as log:
-                image = TrialRunner(self.rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine).image
+                run = TrialRunner(self.rig, log, on_step=self.on_step, interrupt=self.interrupt).run(machine)
+                image, self._arm_forces_n = run.image, run.arm_forces_n
                 ended = True
         except KeyboardInterrupt:
             if not ended:
@@ -298,8 +308,12 @@ class _TrialRecorder:
             "rig": self.rig_record,
             "trial": {"index": index, "seed": self.seed},
         }
+        self._arm_forces_n = {}
         image = self._drive(machine, log_path, metadata, image_path)
         res = machine.result
+        mass = trial_mass(self._arm_forces_n, rig.arm.vertical_force_resolution_n)
+        if mass is not None:
+            self.mass_estimates.append(mass)
         return TrialSummary.of(
             f"trial {index} of {self.obj.id!r}",
             index=index,
@@ -314,6 +328,8 @@ class _TrialRecorder:
             peak_force_n=res.peak_force_n,
             image=image_path.relative_to(session.root).as_posix() if image is not None else None,
             log=log_path.relative_to(session.root).as_posix(),
+            **({} if mass is None else {"mass_g_measured": mass.mass_g,
+                                        "mass_below_resolution": mass.below_resolution}),
         )
 
 
@@ -346,7 +362,16 @@ def _session_record(
         failure_reason=result.failure_reason,
         trials=result.trials,
         verification=verification,
+        **_mass_fields(result.mass),
     )
+
+
+def _mass_fields(mass: MassEstimate | None) -> dict[str, Any]:
+    """The session's weighed-mass fields: none for an arm that senses no force (old sessions have none either)."""
+    if mass is None:
+        return {}
+    return {"mass_g_measured": mass.mass_g, "mass_resolution_g": round(mass.resolution_g, 4),
+            "mass_below_resolution": mass.below_resolution}
 
 
 def _unfinished(f_star_protocol_n: float, reason: str, lifts: list[VerificationLift]) -> Verification:

@@ -108,6 +108,8 @@ def campaign_json(result: CampaignResult) -> dict[str, Any]:
         "verified": result.verified,
         "f_star_protocol_n": result.f_star_protocol_n,
         "trial_forces_n": result.trial_forces_n,
+        "mass_g_measured": None if result.mass is None else result.mass.mass_g,
+        "mass_below_resolution": None if result.mass is None else result.mass.below_resolution,
         "failure_reason": result.failure_reason,
         "session": str(session) if session else None,
         "trials": [
@@ -120,6 +122,7 @@ def campaign_json(result: CampaignResult) -> dict[str, Any]:
                 "protocol_time_s": t.protocol_time_s,
                 "wall_time_s": t.wall_time_s,
                 "reason": t.reason,
+                "mass_g_measured": t.mass_g_measured,
                 "log": str(session / t.log) if session else t.log,
                 "image": str(session / t.image) if session and t.image else None,
             }

@@ -119,4 +119,6 @@ def summary_table(result: CampaignResult) -> Table:
                          "rounded up; not verified)")
     else:
         table.caption = f"no F*: {result.failure_reason}"
+    if result.mass is not None:
+        table.caption += f"; weighed {result.mass.text()} (catalog {result.catalog_mass_g:g} g)"
     return table

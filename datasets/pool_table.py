@@ -15,15 +15,18 @@ if TYPE_CHECKING:
 
 __all__ = ["POOL_TABLE_COLUMNS", "load_pool_table"]
 
-POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n", "f_star_verified",
-                      "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
+POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "mass_g_measured", "description", "image_path", "f_star_n",
+                      "f_star_verified", "trial_forces_n", "source", "session_id", "started_at", "ended_at",
+                      "n_sessions"]
 
 
 def load_pool_table(root: Path) -> pd.DataFrame:
     """One row per object's latest successful ("measured") session, sorted by id.
 
     Columns (see POOL_TABLE_COLUMNS): id, name, category (one of the catalog's, or "unknown" for an imported object
-    the catalog does not know), mass_g, description (the latest one given with ``collect pool describe``, else the
+    the catalog does not know), mass_g (the catalog's), mass_g_measured (weighed on the arm, the session's median
+    in g; None where the arm senses no force, the mass was below its resolution, or the session predates it),
+    description (the latest one given with ``collect pool describe``, else the
     session's catalog snapshot's), image_path (absolute path of the first trial's image, or an imported session's
     image; str or None), f_star_n (N), f_star_verified (whether lifts prove it, see SessionRecord.verified),
     trial_forces_n (the trials' forces in N; empty for an imported session),
@@ -54,7 +57,7 @@ def load_pool_table(root: Path) -> pd.DataFrame:
         description = described[object_id].text if object_id in described else obj.get("description", "")
         rows.append({
             "id": object_id, "name": obj.get("name"), "category": obj.get("category"),
-            "mass_g": obj.get("mass_g"), "description": description,
+            "mass_g": obj.get("mass_g"), "mass_g_measured": latest.data.mass_g_measured, "description": description,
             "image_path": None if image is None else str(image), "f_star_n": latest.f_star_n,
             "f_star_verified": latest.verified,
             "trial_forces_n": [t.force_n for t in trials if t.force_n is not None],

@@ -103,6 +103,8 @@ def _utc_time(value: str) -> str:
     return value
 
 
+#: A mass weighed on the rig, in g: at most the catalog's MAX_MASS_G.
+MeasuredMass = Annotated[float, Field(ge=0, le=MAX_MASS_G)]
 #: A path relative to the record's directory; a Path object is taken as its text.
 PathText = Annotated[str, BeforeValidator(_path_text)]
 #: An ISO 8601 time in UTC, kept as the text it was written as.
@@ -150,6 +152,10 @@ class Trial(PoolRecord):
     log: PathText
     #: Teleop lifts only: the lift's role in the accepted F* (held_at_f_star, failed_below_f_star) or None.
     evidence: str | None = None
+    #: Set only by an arm that senses its vertical force: the object's mass weighed in this trial (g, see
+    #: forcepool.collector.mass_estimate), None when it was below the arm's resolution (mass_below_resolution).
+    mass_g_measured: MeasuredMass | None = None
+    mass_below_resolution: bool | None = None
 
     _session_dir: Path | None = PrivateAttr(default=None)
 
@@ -271,6 +277,12 @@ class Session(PoolRecord):
     imported_from: ImportOrigin | None = None
     verification: Verification | None = None
     teleop: TeleopRecord | None = None
+    #: Set only by an arm that senses its vertical force: the median of the trials' weighed masses (g), None when
+    #: it was below the arm's resolution (mass_resolution_g, g) or no trial weighed the object; ``object.mass_g``
+    #: stays the catalog's.
+    mass_g_measured: MeasuredMass | None = None
+    mass_resolution_g: float | None = None
+    mass_below_resolution: bool | None = None
 
     @field_validator("f_star_n")
     @classmethod

@@ -100,6 +100,10 @@ def pool_show(
         _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
         if s.data.failure_reason:
             _out.print(f"  reason: {s.data.failure_reason}", markup=False)
+        if s.data.mass_resolution_g is not None:
+            weighed = f"{s.data.mass_g_measured:.1f} g" if s.data.mass_g_measured is not None \
+                else f"below the {s.data.mass_resolution_g:.1f} g resolution"
+            _out.print(f"  mass: weighed {weighed}, catalog {s.object.get('mass_g')} g", markup=False)
         for t in s.trials:
             force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
             log = t.log_path.relative_to(s.dir)

@@ -79,3 +79,25 @@ def test_a_bad_value_is_one_line_naming_where_and_the_field() -> None:
         Session.of("here", **{**_auto_session(), "trials": [{**_auto_session()["trials"][0], "slip_events": "two"}]})
     with pytest.raises(PoolError, match=r"^here: unknown field 'colour'"):
         Session.of("here", **_auto_session(), colour="red")
+
+
+def _weighed_session() -> dict[str, Any]:
+    """An automatic session weighed on the arm: the mass fields after the keys an older session has."""
+    session = _auto_session()
+    session["trials"] = [{**session["trials"][0], "mass_g_measured": 603.2, "mass_below_resolution": False}]
+    return {**session, "mass_g_measured": 603.2, "mass_resolution_g": 1.0197, "mass_below_resolution": False}
+
+
+def test_a_weighed_session_writes_its_mass_fields_last_and_reads_them_back() -> None:
+    written = _weighed_session()
+    before = json.dumps({**_POOL_KEYS, **written}, indent=2, allow_nan=False) + "\n"
+    session = Session.model_validate(json.loads(json.dumps(written)))
+    assert record_json(session, _POOL_KEYS) == before
+    assert (session.mass_g_measured, session.mass_below_resolution) == (603.2, False)
+    assert session.trials[0].mass_g_measured == 603.2
+    assert Session.model_validate(_auto_session()).mass_g_measured is None  # a session from before reads as unweighed
+
+
+def test_a_weighed_mass_out_of_range_is_refused() -> None:
+    with pytest.raises(PoolError, match=r"mass_g_measured = -1\.0"):
+        Session.of("here", **{**_weighed_session(), "mass_g_measured": -1.0})
