@@ -125,6 +125,9 @@ class FrankaArmSettings(SettingsModel):
     allow_loose_collision_thresholds: permit thresholds above 100 (too loose near a table and a person).
     auto_recover: clear a cartesian/joint reflex automatically once the arm stands still.
     max_auto_recoveries: how many automatic recoveries one session may make.
+    vertical_force_resolution_n: the smallest weight (N) the robot's external force estimate tells from none, over
+        the few seconds of a trial at the same pose; a lighter object is weighed as below resolution. 0.5 N (51 g)
+        by default: measure your robot's (the spread of O_F_ext_hat_K's z standing still) and set it.
     """
 
     what: ClassVar[str] = "franka arm"
@@ -139,6 +142,7 @@ class FrankaArmSettings(SettingsModel):
     allow_loose_collision_thresholds: bool = False
     auto_recover: bool = True
     max_auto_recoveries: int = Field(3, ge=0)
+    vertical_force_resolution_n: float = Field(0.5, gt=0, le=100)
 
     @model_validator(mode="after")
     def _check_thresholds(self) -> FrankaArmSettings:
@@ -209,6 +213,7 @@ class FrankaArm(Arm):
 
     def __init__(self, settings: FrankaArmSettings) -> None:
         self.settings = settings
+        self.vertical_force_resolution_n = settings.vertical_force_resolution_n
         self._franky = import_franky()
         self._errors = tuple(
             error
@@ -467,6 +472,19 @@ class FrankaArm(Arm):
         """The measured height now, relative to the reference (see zero_height)."""
         self._poll()
         return (self._z_m() - self._reference_z_m) * 1000.0
+
+    def read_vertical_force_n(self) -> float | None:
+        """The vertical force the robot senses at its end effector, in N upward: minus the z of libfranka's
+        estimated external wrench (``O_F_ext_hat_K``: the wrench acting on the stiffness frame, in the base frame,
+        so a held object's weight pulls it down, negative z). The estimate has an offset of its own, which the
+        collector's tare cancels. None when the robot state cannot be read (the trial is then not weighed)."""
+        if self._closed:
+            raise DeviceError(f"franka arm {self.settings.host}: used after shutdown", hint="open the arm again")
+        state = self._state()
+        wrench = getattr(state, "O_F_ext_hat_K", None)
+        if wrench is None:
+            return None
+        return -float(np.asarray(wrench, dtype=float).reshape(-1)[2])
 
     def recover(self) -> None:
         """Clear the robot's errors after a person has checked the scene (a latched fault, the user stop released)."""

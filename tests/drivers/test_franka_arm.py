@@ -97,6 +97,14 @@ class FakeArmWorld:
     velocity_limit_m_s: float = 3.0
     ignores_stop: bool = False
     dynamics_velocity: float = 1.0
+    #: What hangs from the end effector (kg) and the external force estimate's own offset in z (N).
+    load_kg: float = 0.0
+    wrench_offset_z_n: float = 0.0
+
+    def external_wrench(self) -> list[float]:
+        """O_F_ext_hat_K as libfranka reports it: the wrench acting on the robot, in the base frame (a hanging load's
+        weight pulls down: negative z)."""
+        return [0.1, -0.2, -self.load_kg * 9.81 + self.wrench_offset_z_n, 0.0, 0.0, 0.0]
 
     def advance(self, dt_s: float) -> None:
         """Let dt_s of robot time pass: the end effector moves toward its target at the commanded velocity."""
@@ -250,6 +258,7 @@ def make_fake_franky(world: FakeArmWorld) -> types.ModuleType:
                 robot_mode=world.mode,
                 current_errors=world.current_errors,
                 last_motion_errors=world.last_motion_errors,
+                O_F_ext_hat_K=world.external_wrench(),
             )
 
         @property
@@ -641,3 +650,31 @@ def test_shutdown_stops_the_arm_and_is_safe_twice(world: FakeArmWorld) -> None:
     assert len(world.called("stop")) == 1
     with pytest.raises(DeviceError, match="after shutdown"):
         arm.read_height_mm()
+
+
+# --- weighing ---
+
+
+def test_the_vertical_force_is_the_weight_the_external_wrench_estimate_carries(world: FakeArmWorld) -> None:
+    from forcepool.collector.machine_io import SampleArmForce
+    from forcepool.collector.mass_estimate import trial_mass
+
+    world.wrench_offset_z_n = 1.7  # the estimate's own bias: the tare cancels it
+    arm = open_franka_arm(host=HOST, vertical_force_resolution_n=0.4)
+    try:
+        assert arm.vertical_force_resolution_n == 0.4
+        tare_n = arm.read_vertical_force_n()
+        world.load_kg = 0.3
+        held_n = arm.read_vertical_force_n()
+        assert tare_n is not None and held_n is not None
+        assert held_n - tare_n == pytest.approx(0.3 * 9.81)
+        mass = trial_mass({SampleArmForce.TARE: tare_n, SampleArmForce.HELD: held_n}, arm.vertical_force_resolution_n)
+        assert mass is not None and mass.mass_g == pytest.approx(300.0, rel=1e-3)
+        world.load_kg = 0.03  # 0.29 N: under the 0.4 N resolution
+        light = trial_mass({SampleArmForce.TARE: tare_n, SampleArmForce.HELD: arm.read_vertical_force_n() or 0.0},
+                           arm.vertical_force_resolution_n)
+        assert light is not None and light.below_resolution
+    finally:
+        arm.shutdown()
+    with pytest.raises(DeviceError, match="used after shutdown"):
+        arm.read_vertical_force_n()
