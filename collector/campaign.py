@@ -25,6 +25,7 @@ from forcepool.collector.fixed_force_lift import FixedForceLift, LiftOutcome
 from forcepool.collector.interrupts import OperatorInterrupt
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.mass_estimate import MassEstimate, session_mass, trial_mass
+from forcepool.collector.new_object import NewObject, check_rig_can_measure
 from forcepool.collector.params import ProtocolParams, ceil_to_step
 from forcepool.collector.trial import StepCallback, TrialRunner
 from forcepool.collector.trial_machine import MeasurementMachine, Outcome, TrialMachine
@@ -66,6 +67,12 @@ class CampaignResult:
         return self.verification is not None and self.verification.verified
 
     @property
+    def width_mm_measured(self) -> float | None:
+        """The object's width as the gripper found it: the median of the trials' contact gaps (mm), or None."""
+        gaps_mm = [t.contact_gap_mm for t in self.trials if t.contact_gap_mm is not None]
+        return round(float(statistics.median(gaps_mm)), 3) if gaps_mm else None
+
+    @property
     def trial_forces_n(self) -> list[float]:
         """The forces of the measured trials, in order."""
         return [t.force_n for t in self.trials if t.force_n is not None]
@@ -103,7 +110,7 @@ def aggregate_force_n(forces_n: list[float], params: ProtocolParams) -> float:
     return ceil_to_step(combined_n, params.round_step_n)
 
 
-def measurement_fields(obj: CatalogObject, params: ProtocolParams, rig_record: dict[str, Any], seed: int,
+def measurement_fields(obj: CatalogObject | NewObject, params: ProtocolParams, rig_record: dict[str, Any], seed: int,
                        started_at: str) -> dict[str, Any]:
     """The fields every record of a measurement opens with (a session, a grasp check): the object's catalog
     snapshot, the protocol, the rig, the seed, and when it started and ended (UTC, ISO 8601; it ends now)."""
@@ -122,7 +129,7 @@ LiftCallback = Callable[[int, float], None]
 
 def run_campaign(
     rig: Rig,
-    obj: CatalogObject,
+    obj: CatalogObject | NewObject,
     params: ProtocolParams,
     pool: Pool,
     *,
@@ -143,6 +150,7 @@ def run_campaign(
     logs) and ``interrupt`` (already installed, so a stop asked between two objects is seen by the next); by default
     the campaign starts and stops its own.
     """
+    check_rig_can_measure(rig, obj)
     result = CampaignResult(obj.id, SessionStatus.NEEDS_TELEOP, None, None)
     started_at = utc_now()
     interrupted = False
@@ -185,7 +193,8 @@ def run_campaign(
         _conclude(result, params, interrupted or log_lost is not None)
         if log_lost is not None:
             result.failure_reason = f"a trial log was lost: {log_lost}"
-        result.mass, result.catalog_mass_g = session_mass(trials.mass_estimates), float(obj.mass_g)
+        result.mass = session_mass(trials.mass_estimates)
+        result.catalog_mass_g = float(obj.mass_g) if isinstance(obj, CatalogObject) else None
         result.session_dir = session.commit(_session_record(result, obj, params, trials.rig_record, seed, started_at))
     if log_lost is not None:
         raise PoolError(f"{log_lost}; the trials before it are recorded in {result.session_dir}")
@@ -200,7 +209,7 @@ class _TrialRecorder:
     def __init__(
         self,
         rig: Rig,
-        obj: CatalogObject,
+        obj: CatalogObject | NewObject,
         params: ProtocolParams,
         seed: int,
         session: SessionBuilder,
@@ -210,7 +219,9 @@ class _TrialRecorder:
     ) -> None:
         self.rig = rig
         self.obj = obj
-        self.physical = physical_object(obj)
+        # None for an object in no catalog: a hardware rig's operator placed it, and the gripper finds its width.
+        self.physical = physical_object(obj) if isinstance(obj, CatalogObject) else None
+        self.width_mm = None if self.physical is None else self.physical.grasp_width_mm
         self.params = params
         self.seed = seed
         self.session = session
@@ -234,7 +245,7 @@ class _TrialRecorder:
         rig.prepare_trial(self.physical)
         machine = FixedForceLift(
             params, target_force_n, params.verify_hold_s, open_gap_mm=rig.gripper.open_gap_mm,
-            min_gap_mm=rig.gripper.min_gap_mm, object_width_mm=self.physical.grasp_width_mm, strict=True,
+            min_gap_mm=rig.gripper.min_gap_mm, object_width_mm=self.width_mm, strict=True,
             capture_image=False,
         )
         log_path = session.verification_log_path(index)
@@ -298,7 +309,7 @@ class _TrialRecorder:
             self.params,
             open_gap_mm=rig.gripper.open_gap_mm,
             min_gap_mm=rig.gripper.min_gap_mm,
-            object_width_mm=self.physical.grasp_width_mm,
+            object_width_mm=self.width_mm,
         )
         log_path = session.log_path(index)
         image_path = session.image_path(index)
@@ -330,6 +341,7 @@ class _TrialRecorder:
             log=log_path.relative_to(session.root).as_posix(),
             **({} if mass is None else {"mass_g_measured": mass.mass_g,
                                         "mass_below_resolution": mass.below_resolution}),
+            **({} if res.contact_gap_mm is None else {"contact_gap_mm": round(res.contact_gap_mm, 3)}),
         )
 
 
@@ -345,8 +357,8 @@ def _discarded_if_lost(*paths: Path) -> Iterator[None]:
 
 
 def _session_record(
-    result: CampaignResult, obj: CatalogObject, params: ProtocolParams, rig_record: dict[str, Any], seed: int,
-    started_at: str,
+    result: CampaignResult, obj: CatalogObject | NewObject, params: ProtocolParams, rig_record: dict[str, Any],
+    seed: int, started_at: str,
 ) -> Session:
     """The session record of a concluded campaign."""
     where = f"the session of {obj.id!r}"
@@ -362,16 +374,21 @@ def _session_record(
         failure_reason=result.failure_reason,
         trials=result.trials,
         verification=verification,
-        **_mass_fields(result.mass),
+        **_measured_fields(result),
     )
 
 
-def _mass_fields(mass: MassEstimate | None) -> dict[str, Any]:
-    """The session's weighed-mass fields: none for an arm that senses no force (old sessions have none either)."""
-    if mass is None:
-        return {}
-    return {"mass_g_measured": mass.mass_g, "mass_resolution_g": round(mass.resolution_g, 4),
-            "mass_below_resolution": mass.below_resolution}
+def _measured_fields(result: CampaignResult) -> dict[str, Any]:
+    """The session's weighed mass (none for an arm that senses no force) and the width the gripper found (none when
+    no trial closed on the object); sessions from before have neither."""
+    fields: dict[str, Any] = {}
+    mass = result.mass
+    if mass is not None:
+        fields.update(mass_g_measured=mass.mass_g, mass_resolution_g=round(mass.resolution_g, 4),
+                      mass_below_resolution=mass.below_resolution)
+    if result.width_mm_measured is not None:
+        fields["width_mm_measured"] = result.width_mm_measured
+    return fields
 
 
 def _unfinished(f_star_protocol_n: float, reason: str, lifts: list[VerificationLift]) -> Verification:

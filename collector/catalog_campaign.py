@@ -110,6 +110,7 @@ def campaign_json(result: CampaignResult) -> dict[str, Any]:
         "trial_forces_n": result.trial_forces_n,
         "mass_g_measured": None if result.mass is None else result.mass.mass_g,
         "mass_below_resolution": None if result.mass is None else result.mass.below_resolution,
+        "width_mm_measured": result.width_mm_measured,
         "failure_reason": result.failure_reason,
         "session": str(session) if session else None,
         "trials": [

@@ -120,5 +120,6 @@ def summary_table(result: CampaignResult) -> Table:
     else:
         table.caption = f"no F*: {result.failure_reason}"
     if result.mass is not None:
-        table.caption += f"; weighed {result.mass.text()} (catalog {result.catalog_mass_g:g} g)"
+        catalog = "in no catalog" if result.catalog_mass_g is None else f"catalog {result.catalog_mass_g:g} g"
+        table.caption += f"; weighed {result.mass.text()} ({catalog})"
     return table

@@ -77,6 +77,8 @@ class TrialResult:
     reason: str | None
     start_force_n: float | None
     peak_force_n: float
+    #: The measured gap (mm) when the close settled at the start force: the object's width between the fingers.
+    contact_gap_mm: float | None = None
 
 
 class SetDown:
@@ -336,6 +338,7 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
         self._height_at_last_slip_mm = 0.0
         self._lift_extended = False
         self._start_force_n: float | None = None
+        self._contact_gap_mm: float | None = None
         self._peak_force_n = 0.0
         self._above_since_s: float | None = None
         self._settle_samples: list[tuple[float, float]] = []
@@ -398,6 +401,7 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
         hold = self._hold
         if hold.settled:
             self._start_force_n = hold.settled_force_n
+            self._contact_gap_mm = obs.gap_mm
             self._event(
                 obs, "start_force", f"start force reached: {self._start_force_n:.3f} N (mean of the last "
                 f"{self.params.hold_settle_s:g} s)", force_n=self._start_force_n, gap_mm=obs.gap_mm,
@@ -545,4 +549,5 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
             reason=reason,
             start_force_n=self._start_force_n,
             peak_force_n=self._peak_force_n,
+            contact_gap_mm=self._contact_gap_mm,
         )

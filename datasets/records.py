@@ -156,6 +156,8 @@ class Trial(PoolRecord):
     #: forcepool.collector.mass_estimate), None when it was below the arm's resolution (mass_below_resolution).
     mass_g_measured: MeasuredMass | None = None
     mass_below_resolution: bool | None = None
+    #: The measured gap (mm) when the close settled at the start force: the object's width between the fingers.
+    contact_gap_mm: float | None = None
 
     _session_dir: Path | None = PrivateAttr(default=None)
 
@@ -283,6 +285,9 @@ class Session(PoolRecord):
     mass_g_measured: MeasuredMass | None = None
     mass_resolution_g: float | None = None
     mass_below_resolution: bool | None = None
+    #: The median of the trials' contact gaps (mm): the object's width between the fingers as the gripper found it
+    #: (an object in no catalog has no other); unset when no trial closed on the object.
+    width_mm_measured: float | None = None
 
     @field_validator("f_star_n")
     @classmethod

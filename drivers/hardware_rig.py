@@ -77,8 +77,9 @@ class HardwareRig(Rig):
         self.clock = WallClock(control_period_s)
         self.source = source
 
-    def prepare_trial(self, obj: PhysicalObject) -> None:
-        """Check the gripper is open and the arm at the grasp pose (the operator has placed the object)."""
+    def prepare_trial(self, obj: PhysicalObject | None) -> None:
+        """Check the gripper is open and the arm at the grasp pose (the operator has placed the object, which may be
+        in no catalog: None)."""
         gap_mm = self.gripper.read_gap_mm()
         if gap_mm < self.gripper.open_gap_mm - START_GAP_TOLERANCE_MM:
             raise DeviceError(

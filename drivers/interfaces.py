@@ -243,10 +243,12 @@ class Rig(abc.ABC):
     simulated: bool = False
 
     @abc.abstractmethod
-    def prepare_trial(self, obj: PhysicalObject) -> None:
+    def prepare_trial(self, obj: PhysicalObject | None) -> None:
         """Bring the object into the open fingers, ready to grasp at height 0.
 
-        A simulation places it; a hardware rig checks the gripper is open and the arm at the grasp pose.
+        A simulation places it; a hardware rig checks the gripper is open and the arm at the grasp pose. None is an
+        object in no catalog, which only a hardware rig's operator can place (a simulation raises a
+        ConfigurationError).
         """
 
     def describe(self) -> dict[str, object]:

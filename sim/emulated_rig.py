@@ -35,7 +35,7 @@ from forcepool.sim.backends import SimArm, SimCamera, SimTactile
 from forcepool.sim.dynamixel_emulator import DynamixelBusEmulator
 from forcepool.sim.forte_emulator import ForteBoardEmulator
 from forcepool.sim.settings import SimSettings
-from forcepool.sim.world import SimWorld
+from forcepool.sim.world import SimWorld, require_physical
 
 _log = logging.getLogger(__name__)
 
@@ -188,9 +188,9 @@ class EmulatedRig(Rig):
             self.servos.set_register(servo_id, "present_velocity", round(sign * speed_rad_s / _RAD_S_PER_RPM_UNIT))
             self.servos.set_register(servo_id, "present_current", round(current_ma / xm430.CURRENT_UNIT_MA))
 
-    def prepare_trial(self, obj: PhysicalObject) -> None:
+    def prepare_trial(self, obj: PhysicalObject | None) -> None:
         """Place ``obj`` between the open pads, carriage at height 0."""
-        self.world.place_object(obj)
+        self.world.place_object(require_physical(obj, self.name))
         self._last_gap_mm = self.world.measured_gap_mm
 
     def describe(self) -> dict[str, object]:

@@ -7,7 +7,7 @@ from typing import Any
 from forcepool.drivers.interfaces import PhysicalObject, Rig
 from forcepool.sim.backends import SimArm, SimCamera, SimClock, SimGripper, SimTactile
 from forcepool.sim.settings import SimSettings
-from forcepool.sim.world import SimWorld
+from forcepool.sim.world import SimWorld, require_physical
 
 
 class SimRig(Rig):
@@ -28,9 +28,9 @@ class SimRig(Rig):
         self.arm = SimArm(self.world)
         self.clock = SimClock(self.world)
 
-    def prepare_trial(self, obj: PhysicalObject) -> None:
+    def prepare_trial(self, obj: PhysicalObject | None) -> None:
         """Place ``obj`` on the table between the open pads, carriage at height 0 (the sim clock keeps running)."""
-        self.world.place_object(obj)
+        self.world.place_object(require_physical(obj, self.name))
 
     def describe(self) -> dict[str, object]:
         """The rig, its devices, the seed and every sim setting."""

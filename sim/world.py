@@ -56,6 +56,14 @@ _ARM_DEADBAND_M = 2e-6
 _SHUT_DOWN = "the simulated rig has been shut down"
 
 
+def require_physical(obj: PhysicalObject | None, rig_name: str) -> PhysicalObject:
+    """The object a simulated rig builds; None (an object in no catalog) is a ConfigurationError."""
+    if obj is None:
+        raise ConfigurationError(f"the {rig_name!r} rig is simulated: it builds an object from its catalog entry, and "
+                                 "this one is in no catalog")
+    return obj
+
+
 class SimWorld:
     """The PyBullet scene and its actuators; one :meth:`step` advances it by ``settings.time_step_s``.
 

@@ -34,6 +34,7 @@ from forcepool.collector.cli.options import (
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.display import CampaignDisplay, summary_table
+from forcepool.collector.new_object import NewObject, check_rig_can_measure, new_object
 from forcepool.datasets.catalog import CatalogObject, load_catalog, load_catalog_files
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
@@ -79,6 +80,10 @@ def run(
     ),
     measure_all: bool = typer.Option(False, "--all", help="Measure every object of the --catalog files, or of the "
                                      "built-in catalog when none is given."),
+    name: Optional[str] = typer.Option(
+        None, "--name", help="Measure one --object that is in no catalog, known by this name: on a hardware rig "
+        "(--rig FILE) the gripper finds its width and the arm weighs it. A simulated rig needs a catalog entry.",
+    ),
     jobs: Optional[int] = typer.Option(
         None, "--jobs", min=1, help="How many objects to measure at once, each in a job process of its own "
         "(default: the number of cores; a rig of real devices measures one at a time).",
@@ -134,7 +139,8 @@ def run(
     table sums it up. Ctrl-C stops every object in order and keeps what was measured; --skip-measured then resumes.
     The exit code is the worst of the objects'.
     """
-    objects = _objects_to_measure(catalog, list(object_ids or []), measure_all)
+    new = None if name is None else _new_object(name, list(object_ids or []), measure_all, catalog)
+    objects = [] if new is not None else _objects_to_measure(catalog, list(object_ids or []), measure_all)
     rig_spec = resolve_rig_spec(rig)
     params = protocol_params(protocol, rig_spec, force_limit_n)
     if trials is not None:
@@ -142,13 +148,22 @@ def run(
     if verify is not None:
         params = params.with_overrides(verify=verify)
     setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed)
+    if new is not None:
+        return _run_one(setup, new, catalog, protocol, False, json_output)
     if measure_all or len(objects) > 1:
         return _run_many(setup, objects, jobs, _JobOptions(executor, ray_address, skip_measured), json_output)
     return _run_one(setup, objects[0], catalog, protocol, skip_measured, json_output)
 
 
-def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[Path]], protocol: Optional[Path],
-             skip_measured: bool, json_output: bool) -> int:
+def _new_object(name: str, object_ids: list[str], measure_all: bool, catalog: Optional[list[Path]]) -> NewObject:
+    """``--object ID --name NAME``: the one object in no catalog to measure (a simulated rig refuses it)."""
+    if measure_all or len(object_ids) != 1:
+        raise ConfigurationError("--name names one new object: give exactly one --object ID with it, and no --all")
+    return new_object(object_ids[0], name, load_catalog(list(catalog or [])))
+
+
+def _run_one(setup: CatalogRunSetup, obj: CatalogObject | NewObject, catalog: Optional[list[Path]],
+             protocol: Optional[Path], skip_measured: bool, json_output: bool) -> int:
     """One object, as `collect run --object` always measured it: its live panel, its trial table, the teleop offer."""
     rig_spec, params, seed = resolve_rig_spec(setup.rig), setup.params, setup.seed
     experience_pool = Pool(setup.pool_root)
@@ -160,6 +175,7 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[
             _err.print(f"{obj.id}: skipped, already measured with this protocol (session {done_in})", markup=False)
         return EXIT_OK
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
+        check_rig_can_measure(the_rig, obj)
         if json_output:
             try:
                 result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
@@ -167,7 +183,8 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[
                 print_json(campaign_json(interrupted.result))
                 raise
         else:
-            _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig_spec.name!r}")
+            known = f"{obj.mass_g:g} g" if isinstance(obj, CatalogObject) else "in no catalog"
+            _err.print(f"measuring [bold]{obj.name}[/] ({obj.id}, {known}) on rig {rig_spec.name!r}")
             with CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm) as display:
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,
@@ -188,7 +205,7 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[
         return EXIT_DEVICE_FAULT
     if not json_output:
         _err.print(f"{obj.id} needs teleoperation: {result.failure_reason}", markup=False)
-    if not json_output:  # in a terminal, offer to measure it by hand there and then
+    if not json_output and isinstance(obj, CatalogObject):  # in a terminal, offer to measure it by hand there and then
         return offer_teleop(
             _err, obj.id, setup.rig, setup.pool_root, seed=seed, force_limit_n=params.force_limit_n, catalog=catalog,
             protocol=protocol,
