@@ -103,7 +103,11 @@ def pool_show(
         if s.data.mass_resolution_g is not None:
             weighed = f"{s.data.mass_g_measured:.1f} g" if s.data.mass_g_measured is not None \
                 else f"below the {s.data.mass_resolution_g:.1f} g resolution"
-            _out.print(f"  mass: weighed {weighed}, catalog {s.object.get('mass_g')} g", markup=False)
+            catalog_g = s.object.get("mass_g")
+            catalog = "in no catalog" if catalog_g is None else f"catalog {catalog_g} g"
+            _out.print(f"  mass: weighed {weighed}, {catalog}", markup=False)
+        if s.data.width_mm_measured is not None:
+            _out.print(f"  width: {s.data.width_mm_measured:.1f} mm at contact", markup=False)
         for t in s.trials:
             force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
             log = t.log_path.relative_to(s.dir)
