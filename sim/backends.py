@@ -210,7 +210,7 @@ class SimArm(Arm):
     def read_vertical_force_n(self) -> float:
         """The force the carriage's lifting motor applies now, in N upward (the carriage, the pads and what they
         hold, and whatever force accelerates them: read it with the carriage still)."""
-        return self._world.carriage_force_n
+        return self._world.carriage_force_n()
 
 
 class SimCamera(Camera):

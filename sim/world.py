@@ -85,10 +85,6 @@ class SimWorld:
     _qd_right: float
     measured_gap_mm: float
     measured_height_mm: float
-    #: The force the carriage's lifting motor applied in the last step (N, upward positive): the weight of the
-    #: carriage, the pads and whatever they hold, plus the force that accelerates them. Read from the joint state
-    #: each step already reads, so it costs nothing extra.
-    carriage_force_n: float
 
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
         """Connect a DIRECT PyBullet client and build the table and the gripper (no object yet)."""
@@ -429,7 +425,6 @@ class SimWorld:
         c = self._client
         carriage, left, right = pb.getJointStates(self.gripper_id, _ALL_JOINTS, c)
         self._q_carriage, carriage_vel = carriage[0], carriage[1]
-        self.carriage_force_n = carriage[3]
         self._q_left, self._qd_left = left[0], left[1]
         self._q_right, self._qd_right = right[0], right[1]
         self.measured_gap_mm = (self._q_right - self._q_left) * 1e3 - self._pad_thickness_mm
@@ -477,6 +472,14 @@ class SimWorld:
                 self._pad_forces = (left, right)
             self._contacts_step = step
         return self._pad_forces
+
+    def carriage_force_n(self) -> float:
+        """The force the carriage's lifting motor applied in the last step (N, upward positive): the weight of the
+        carriage, the pads and whatever they hold, plus whatever force accelerates them. Queried when asked (twice a
+        trial), not every step. Raises DeviceError when the world is closed."""
+        if self._client is None:
+            raise DeviceError(_SHUT_DOWN)
+        return float(pb.getJointState(self.gripper_id, CARRIAGE_JOINT, physicsClientId=self._client)[3])
 
     def relative_speed_mm_s(self) -> float:
         """How fast the object slides along the pads: its vertical displacement relative to them over the slip

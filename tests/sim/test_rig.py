@@ -138,3 +138,20 @@ def test_shutdown_is_safe_twice_and_devices_refuse_afterwards() -> None:
         rig.tactile.read()
     with pytest.raises(DeviceError):
         rig.gripper.command_gap(50.0)
+
+
+def test_the_sim_arm_reads_the_weight_it_carries_and_refuses_an_object_in_no_catalog() -> None:
+    rig = open_sim_rig()
+    try:
+        for _ in range(50):
+            rig.clock.tick()
+        s = rig.settings
+        gripper_n = (s.carriage_mass_kg + 2 * s.pad_mass_kg) * s.gravity_m_s2  # the carriage and both pads
+        assert rig.arm.read_vertical_force_n() == pytest.approx(gripper_n, rel=1e-4)
+        assert rig.arm.vertical_force_resolution_n == pytest.approx(0.01)
+        with pytest.raises(ConfigurationError, match="in no catalog"):
+            rig.prepare_trial(None)
+    finally:
+        rig.shutdown()
+    with pytest.raises(DeviceError):
+        rig.arm.read_vertical_force_n()
