@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 
 def json_default(value: Any) -> Any:
     """``default=`` for json.dumps: numpy scalars and arrays as numbers and lists, paths as strings."""
-    if isinstance(value, np.generic):
+    np = sys.modules.get("numpy")  # a numpy value exists only once numpy is imported: readers need not import it
+    if np is not None and isinstance(value, np.generic):
         return value.item()
-    if isinstance(value, np.ndarray):
+    if np is not None and isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, Path):
         return str(value)

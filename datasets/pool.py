@@ -36,6 +36,7 @@ import json
 import logging
 import os
 import shutil
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +63,7 @@ from forcepool.datasets.pool_files import (
     fsync_tree,
     list_dir,
     new_session_id,
+    scan_dir,
     session_dir,
     write_atomically,
 )
@@ -99,6 +101,8 @@ __all__ = [
     "new_session_id",
     "pending_batches",
     "pool_lock",
+    "leaves_directory",
+    "read_session_bytes",
     "read_session_file",
 ]
 
@@ -376,32 +380,47 @@ class SessionBatch:
 
 
 
-def _leaves_directory(directory: Path, relative: str) -> bool:
+def leaves_directory(directory: str | Path, relative: str) -> bool:
     """Whether the stored path ``relative`` leads out of ``directory``. A plain relative path with no ``..`` and no
-    link on the way stays inside by construction (two lstat calls, not a realpath of the whole absolute path, which
-    at 10,000 sessions was the dearest part of reading a pool); anything else is resolved and compared."""
-    parts = Path(relative).parts
-    if not Path(relative).is_absolute() and ".." not in parts:
-        current = directory
+    link on the way stays inside by construction (one lstat per part, not a realpath of the whole absolute path,
+    which at 10,000 sessions was the dearest part of reading a pool); anything else is resolved and compared."""
+    parts = [part for part in relative.replace(os.altsep or os.sep, os.sep).split(os.sep) if part not in ("", ".")]
+    if not os.path.isabs(relative) and ".." not in parts:
+        current = str(directory)
         for part in parts:
-            current = current / part
-            if current.is_symlink():
+            current = f"{current}{os.sep}{part}"  # not os.path.join: a tenth of the cost, parts are plain names
+            if os.path.islink(current):
                 break
         else:
             return False
-    return not (directory / relative).resolve().is_relative_to(directory.resolve())
+    return not Path(directory, relative).resolve().is_relative_to(Path(directory).resolve())
 
 
-def read_session_file(path: Path) -> tuple[dict[str, Any], Session]:
-    """A session.json as stored (a dict) and as its record, validated (its paths relative, inside its directory);
-    PoolError naming the file and the field otherwise. Files of every format version up to FORMAT_VERSION read."""
-    if path.exists() and not path.is_file():  # a FIFO or a device would block every reader
-        raise PoolError(f"{path}: not a regular file; the session directory is not a committed session")
+def read_session_bytes(path: str | Path) -> bytes:
+    """The bytes of a session.json; PoolError naming it when it is missing, not a regular file or unreadable."""
     try:
-        text = path.read_text(encoding="utf-8")
+        # O_NONBLOCK: opening a FIFO planted in the pool must not block every reader; no effect on a regular file
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except FileNotFoundError:
         raise PoolError(f"{path}: missing; the session directory is not a committed session") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
+        raise PoolError(f"{path}: cannot read: {exc}") from None
+    with open(descriptor, "rb") as stream:
+        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+            raise PoolError(f"{path}: not a regular file; the session directory is not a committed session")
+        try:
+            return stream.read()
+        except OSError as exc:
+            raise PoolError(f"{path}: cannot read: {exc}") from None
+
+
+def read_session_file(path: Path, content: bytes | None = None) -> tuple[dict[str, Any], Session]:
+    """A session.json as stored (a dict) and as its record, validated (its paths relative, inside its directory);
+    PoolError naming the file and the field otherwise. Files of every format version up to FORMAT_VERSION read.
+    content is the file's bytes when the caller has read them already."""
+    try:
+        text = (read_session_bytes(path) if content is None else content).decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise PoolError(f"{path}: cannot read: {exc}") from None
     try:
         stored = json.loads(text)
@@ -451,49 +470,48 @@ class Pool:
 
     def object_ids(self) -> list[str]:
         """Ids of the objects that have at least one committed session, sorted."""
-        return self._object_ids(self._unfinished_batch_sessions())
+        return list(self.session_ids_by_object())
 
-    def _object_ids(self, hidden: set[str]) -> list[str]:
-        return list(self._session_dirs_by_object(hidden))
-
-    def _session_dirs_by_object(self, hidden: set[str]) -> dict[str, list[Path]]:
-        """Every object with a committed session, by id (sorted), with its session directories (sorted)."""
-        self._check_root()
-        objects = self.root / OBJECTS_DIR
-        if not objects.is_dir():
-            return {}
+    def session_ids_by_object(self) -> dict[str, list[str]]:
+        """Every object with a committed session, by id (sorted), with its session ids (sorted, so oldest first).
+        Sessions of unfinished batches are hidden."""
+        hidden = self.unfinished_batch_sessions()
         found = {}
-        for object_dir in sorted(list_dir(objects)):
-            if OBJECT_ID_RE.match(object_dir.name):
-                session_dirs = self._session_dirs(object_dir.name, hidden)
-                if session_dirs:
-                    found[object_dir.name] = session_dirs
+        for object_id in self.listed_object_ids():
+            session_ids = [sid for sid in self.listed_session_ids(object_id) if sid not in hidden]
+            if session_ids:
+                found[object_id] = session_ids
         return found
 
-    def _unfinished_batch_sessions(self) -> set[str]:
+    def listed_object_ids(self) -> list[str]:
+        """The object directories' names that are object ids, sorted, whether or not they hold a session."""
+        self._check_root()
+        return sorted(entry.name for entry in scan_dir(os.path.join(self.root, OBJECTS_DIR))
+                      if OBJECT_ID_RE.match(entry.name))
+
+    def listed_session_ids(self, object_id: str) -> list[str]:
+        """The session directories of an object, sorted (oldest first), unfinished batches' sessions included."""
+        sessions = os.path.join(self.root, OBJECTS_DIR, object_id, SESSIONS_DIR)
+        return sorted(entry.name for entry in scan_dir(sessions) if not entry.name.startswith(".") and entry.is_dir())
+
+    def unfinished_batch_sessions(self) -> set[str]:
         """Ids of the sessions of batches not finished yet: hidden, so that a batch shows all or nothing."""
         return {session_id for journal in pending_batches(self.root).values() for _oid, session_id in journal or []}
 
-    def _session_dirs(self, object_id: str, hidden: set[str]) -> list[Path]:
-        sessions = self.root / OBJECTS_DIR / object_id / SESSIONS_DIR
-        if not sessions.is_dir():
-            return []
-        return sorted(p for p in list_dir(sessions)
-                      if p.is_dir() and not p.name.startswith(".") and p.name not in hidden)
+    def load_session(self, object_id: str, directory: Path, content: bytes | None = None) -> SessionRecord:
+        """The committed session in directory (of object_id), validated; PoolError naming its file otherwise.
+        content is its session.json's bytes when the caller has read them already."""
+        return self._load(object_id, directory, content)
 
-    def load_session(self, object_id: str, directory: Path) -> SessionRecord:
-        """The committed session in directory (of object_id), validated; PoolError naming its file otherwise."""
-        return self._load(object_id, directory)
-
-    def _load(self, object_id: str, directory: Path) -> SessionRecord:
+    def _load(self, object_id: str, directory: Path, content: bytes | None = None) -> SessionRecord:
         path = directory / SESSION_FILE
-        stored, session = read_session_file(path)
+        stored, session = read_session_file(path, content)
         if stored.get("session_id") != directory.name:
             raise PoolError(f"{path}: session_id {stored.get('session_id')!r} does not match its directory")
         if session.object_id != object_id:
             raise PoolError(f"{path}: object id {session.object_id!r} does not match its directory")
         for field, value in session.paths():
-            if value is not None and _leaves_directory(directory, value):
+            if value is not None and leaves_directory(directory, value):
                 raise PoolError(f"{path}: {field} = {value!r}: leads out of the session directory")
         return SessionRecord(session_id=directory.name, object_id=object_id, dir=directory, record=stored,
                              data=session)
@@ -506,10 +524,12 @@ class Pool:
         if object_id is not None and (not isinstance(object_id, str) or not OBJECT_ID_RE.match(object_id)):
             raise PoolError(f"object id must be a slug of lower-case letters, digits, '_' and '-', "
                             f"got {object_id!r}")
-        hidden = self._unfinished_batch_sessions()
-        by_object = (self._session_dirs_by_object(hidden) if object_id is None
-                     else {object_id: self._session_dirs(object_id, hidden)})
-        records = [self._load(oid, d) for oid, dirs in by_object.items() for d in dirs]
+        if object_id is None:
+            by_object = self.session_ids_by_object()
+        else:
+            hidden = self.unfinished_batch_sessions()
+            by_object = {object_id: [sid for sid in self.listed_session_ids(object_id) if sid not in hidden]}
+        records = [self._load(oid, self.session_dir(oid, sid)) for oid, ids in by_object.items() for sid in ids]
         records.sort(key=lambda r: (r.session_id, r.object_id))
         return records
 

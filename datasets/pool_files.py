@@ -22,6 +22,7 @@ __all__ = [
     "fsync_tree",
     "list_dir",
     "new_session_id",
+    "scan_dir",
     "session_dir",
     "write_atomically",
 ]
@@ -94,10 +95,22 @@ def list_dir(directory: Path) -> list[Path]:
         raise PoolError(f"{directory}: cannot list the pool: {exc}") from None
 
 
+def scan_dir(directory: str | Path) -> list[os.DirEntry[str]]:
+    """The entries of a pool directory as os.DirEntry (their kind known without a stat on most file systems); none
+    when the directory does not exist or is not a directory; PoolError naming it when it cannot be listed."""
+    try:
+        with os.scandir(directory) as entries:
+            return list(entries)
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    except OSError as exc:
+        raise PoolError(f"{directory}: cannot list the pool: {exc}") from None
+
 
 def write_atomically(path: Path, text: str) -> None:
-    """Write a text file whole or not at all (a temporary file, fsynced, renamed over path). Raises OSError."""
-    tmp = path.with_name(path.name + ".tmp")
+    """Write a text file whole or not at all (a temporary file, fsynced, renamed over path). Raises OSError.
+    Writers racing for one path each write their own temporary file; the last rename wins."""
+    tmp = path.with_name(f"{path.name}.{secrets.token_hex(4)}.tmp")
     with open(tmp, "w", encoding="utf-8") as handle:
         handle.write(text)
         handle.flush()

@@ -2,21 +2,50 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from forcepool.datasets.descriptions import latest_descriptions
-from forcepool.datasets.pool import Pool, SessionRecord
-from forcepool.datasets.records import SessionStatus
+from forcepool.datasets.pool import Pool
+from forcepool.datasets.pool_files import OBJECTS_DIR, SESSIONS_DIR
+from forcepool.datasets.pool_index import table_fields_by_object
 from forcepool.protocols.errors import PoolError
 
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["POOL_TABLE_COLUMNS", "load_pool_table"]
+__all__ = ["POOL_TABLE_COLUMNS", "load_pool_table", "pool_table_rows"]
 
 POOL_TABLE_COLUMNS = ["id", "name", "category", "mass_g", "description", "image_path", "f_star_n", "f_star_verified",
                       "trial_forces_n", "source", "session_id", "started_at", "ended_at", "n_sessions"]
+
+
+def pool_table_rows(root: Path) -> list[dict[str, Any]]:
+    """The pool table as plain rows (dicts keyed by POOL_TABLE_COLUMNS), sorted by id; see :func:`load_pool_table`.
+    For readers that need no DataFrame (pandas takes a third of a second to import)."""
+    pool = Pool(Path(root))
+    if not pool.root.exists():
+        raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
+    described = latest_descriptions(pool.root)
+    objects_dir = os.path.join(pool.root, OBJECTS_DIR)
+    rows = []
+    for object_id, sessions in table_fields_by_object(pool).items():  # sorted by id, oldest first within each
+        measured = [s for s in sessions if s.measured]
+        if not measured:
+            continue
+        latest = measured[-1]
+        directory = os.path.join(objects_dir, object_id, SESSIONS_DIR, latest.session_id)
+        rows.append({
+            "id": object_id, "name": latest.name, "category": latest.category, "mass_g": latest.mass_g,
+            "description": described[object_id].text if object_id in described else latest.description,
+            "image_path": None if latest.image is None else os.path.join(directory, latest.image),
+            "f_star_n": latest.f_star_n, "f_star_verified": latest.f_star_verified,
+            "trial_forces_n": list(latest.trial_forces_n), "source": latest.source,
+            "session_id": latest.session_id, "started_at": latest.started_at, "ended_at": latest.ended_at,
+            "n_sessions": len(sessions),
+        })
+    return rows
 
 
 def load_pool_table(root: Path) -> pd.DataFrame:
@@ -29,36 +58,8 @@ def load_pool_table(root: Path) -> pd.DataFrame:
     trial_forces_n (the trials' forces in N; empty for an imported session),
     source, session_id, started_at, ended_at, n_sessions (all sessions of the object, whatever their status). An
     empty pool gives an empty DataFrame with these columns; a root that does not exist is a PoolError (most likely
-    a wrong path).
+    a wrong path). The sessions are read through the pool's index (forcepool.datasets.pool_index).
     """
     import pandas as pd  # a third of a second to import: only the table's readers pay it
 
-
-    pool = Pool(Path(root))
-    if not pool.root.exists():
-        raise PoolError(f"{pool.root}: no pool here (the directory does not exist)")
-    described = latest_descriptions(pool.root)
-    by_object: dict[str, list[SessionRecord]] = {}
-    for session in pool.sessions():  # one pass over the pool; oldest first within each object
-        by_object.setdefault(session.object_id, []).append(session)
-    rows = []
-    for object_id in sorted(by_object):
-        sessions = by_object[object_id]
-        measured = [s for s in sessions if s.status == SessionStatus.MEASURED]
-        if not measured:
-            continue
-        latest = measured[-1]
-        obj = latest.object
-        trials = latest.trials
-        image = latest.image_path
-        description = described[object_id].text if object_id in described else obj.get("description", "")
-        rows.append({
-            "id": object_id, "name": obj.get("name"), "category": obj.get("category"),
-            "mass_g": obj.get("mass_g"), "description": description,
-            "image_path": None if image is None else str(image), "f_star_n": latest.f_star_n,
-            "f_star_verified": latest.verified,
-            "trial_forces_n": [t.force_n for t in trials if t.force_n is not None],
-            "source": latest.source, "session_id": latest.session_id, "started_at": latest.started_at,
-            "ended_at": latest.ended_at, "n_sessions": len(sessions),
-        })
-    return pd.DataFrame(rows, columns=POOL_TABLE_COLUMNS)
+    return pd.DataFrame(pool_table_rows(root), columns=POOL_TABLE_COLUMNS)

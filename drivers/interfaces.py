@@ -12,8 +12,10 @@ from __future__ import annotations
 import abc
 import logging
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy only types the camera's frames here; importing it costs every command a tenth of a second
+    import numpy as np
 
 _log = logging.getLogger(__name__)
 

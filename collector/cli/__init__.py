@@ -7,25 +7,14 @@ the other commands. The exit codes are in :mod:`forcepool.collector.cli.support`
 
 from __future__ import annotations
 
-import importlib
 import logging
-from dataclasses import dataclass
-from typing import Any
 
 import typer
-from typer.core import TyperGroup
 
 from forcepool.collector.cli.exit_codes import EXIT_CODES_HELP, EXIT_INTERRUPTED
+from forcepool.collector.cli.lazy import LazyCommand, LazyGroup
 
 __all__ = ["COMMANDS", "app", "main"]
-
-@dataclass(frozen=True)
-class LazyCommand:
-    """A command by where it lives (``module:attribute``, a function or a typer app) and its one-line help."""
-
-    target: str
-    help: str
-
 
 #: Every command, in the order `collect --help` lists them.
 COMMANDS: dict[str, LazyCommand] = {
@@ -54,51 +43,14 @@ COMMANDS: dict[str, LazyCommand] = {
 }
 
 
-class LazyGroup(TyperGroup):
-    """The top-level group: lists :data:`COMMANDS` without importing them, imports one when it is run."""
+class CollectGroup(LazyGroup):
+    """The top-level group: :data:`COMMANDS`."""
 
-    def list_commands(self, ctx: Any) -> list[str]:
-        return list(COMMANDS)
-
-    def get_command(self, ctx: Any, cmd_name: str) -> Any:
-        entry = COMMANDS.get(cmd_name)
-        if entry is None:
-            return None
-        module_name, _, attribute = entry.target.partition(":")
-        target = getattr(importlib.import_module(module_name), attribute)
-        if isinstance(target, typer.Typer):  # a command group, even with a single subcommand
-            group = typer.main.get_group(target)
-            group.name = cmd_name
-            return group
-        single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-        single.command(cmd_name)(target)
-        command = typer.main.get_command(single)
-        command.name = cmd_name
-        return command
-
-    def format_help(self, ctx: Any, formatter: Any) -> None:
-        """The top-level help, drawn with rich alone: typer's own help renderer imports a markdown parser and
-        pygments (0.15 s), which would make `collect --help` wait for them."""
-        from rich import box
-        from rich.console import Console
-        from rich.panel import Panel
-        from rich.table import Table
-
-        console = Console()
-        console.print(f"\n Usage: {ctx.command_path} [OPTIONS] COMMAND [ARGS]...\n")
-        console.print(f" {self.help}\n", highlight=False)
-        for title, rows in (("Options", [("--help", "Show this message and exit.")]),
-                            ("Commands", [(name, entry.help) for name, entry in COMMANDS.items()])):
-            grid = Table.grid(padding=(0, 3))
-            grid.add_column(style="bold cyan", no_wrap=True)
-            grid.add_column()
-            for name, text in rows:
-                grid.add_row(name, text)
-            console.print(Panel(grid, title=title, title_align="left", border_style="dim", box=box.ROUNDED))
+    lazy_commands = COMMANDS
 
 
 app = typer.Typer(
-    cls=LazyGroup,
+    cls=CollectGroup,
     help="Measure minimum grasp forces (F*) and collect them into an experience pool. " + EXIT_CODES_HELP,
     no_args_is_help=True,
     add_completion=False,
@@ -109,7 +61,7 @@ app = typer.Typer(
 @app.callback()
 def _collect() -> None:
     """Measure minimum grasp forces (F*) and collect them into an experience pool."""
-    # A callback keeps `collect` a group although no command is registered on the app itself (LazyGroup adds them).
+    # A callback keeps `collect` a group although no command is registered on the app itself (CollectGroup adds them).
 
 
 def main() -> None:

@@ -7,15 +7,17 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
-from forcepool.collector.params import ProtocolParams
-from forcepool.datasets.catalog import CatalogObject, load_catalog
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
-from forcepool.drivers.rig_file import RigSpec
 from forcepool.protocols.errors import ConfigurationError
+
+if TYPE_CHECKING:  # imported where used: `collect pool list` and the other data commands need none of them
+    from forcepool.collector.params import ProtocolParams
+    from forcepool.datasets.catalog import CatalogObject
+    from forcepool.drivers.rig_file import RigSpec
 
 CatalogOption = typer.Option(
     None, "--catalog", help="A TOML catalog of your own objects, added to the built-in one (repeatable)."
@@ -40,6 +42,8 @@ ForceLimitOption = typer.Option(
 
 def lookup_object(files: Optional[list[Path]], object_id: str) -> CatalogObject:
     """The catalog object with this id (built-in catalog plus files); an unknown id is a ConfigurationError."""
+    from forcepool.datasets.catalog import load_catalog
+
     catalog = load_catalog(list(files or []))
     try:
         return catalog.get(object_id)
@@ -67,6 +71,8 @@ def protocol_params(protocol: Optional[Path], rig_spec: RigSpec, force_limit_n: 
     A protocol file's force_limit_n may lower the rig's limit (its rig file's, else the built-in default of the
     simulated and emulated rigs), never raise it: a file that tries is a ConfigurationError naming it.
     """
+    from forcepool.collector.params import ProtocolParams
+
     params = ProtocolParams.from_toml(protocol) if protocol else ProtocolParams()
     rig_limit_n = rig_spec.force_limit_n if rig_spec.force_limit_n is not None else DEFAULT_FORCE_LIMIT_N
     if protocol and params.force_limit_n > rig_limit_n:

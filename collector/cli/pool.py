@@ -2,45 +2,48 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from typing import Any
 
 import typer
 from rich.table import Table
 
 from forcepool.collector.cli.exit_codes import EXIT_OK
+from forcepool.collector.cli.lazy import LazyCommand, LazyGroup
 from forcepool.collector.cli.options import JsonOption, PoolOption, print_json
-from forcepool.collector.cli.pool_data import check_command, describe_command, import_command
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
-from forcepool.collector.cli.teleop import pending_command
 from forcepool.datasets.pool import Pool
-from forcepool.datasets.pool_table import load_pool_table
+from forcepool.datasets.pool_table import pool_table_rows
 from forcepool.protocols.errors import ConfigurationError
 
-pool_app = typer.Typer(help="The experience pool.", no_args_is_help=True)
+_HERE = "forcepool.collector.cli"
+
+
+class PoolGroup(LazyGroup):
+    """`collect pool`'s subcommands, each imported when it runs (`pool list` does not wait for the importers)."""
+
+    lazy_commands = {
+        "list": LazyCommand(f"{_HERE}.pool:pool_list"),
+        "show": LazyCommand(f"{_HERE}.pool:pool_show"),
+        "describe": LazyCommand(f"{_HERE}.pool_data:describe_command"),
+        "import": LazyCommand(f"{_HERE}.pool_data:import_command"),
+        "pending": LazyCommand(f"{_HERE}.teleop:pending_command"),
+        "check": LazyCommand(f"{_HERE}.pool_data:check_command"),
+    }
+
+
+pool_app = typer.Typer(cls=PoolGroup, help="The experience pool.", no_args_is_help=True)
 _err = err_console
 _out = out_console
-
-
-def _plain(value: Any) -> Any:
-    """A pandas cell as plain JSON data: arrays become lists, missing values null."""
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    return value
 
 
 #: Past this many rows `pool list` prints plain columns even on a terminal: rich lays out about 2,000 rows a second.
 RICH_TABLE_MAX_ROWS = 200
 
 
-@pool_app.command("list")
 @exits_cleanly
 def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
     """List the pool: one row per object's latest successful measurement."""
-    table_df = load_pool_table(pool)
+    rows = pool_table_rows(pool)
     unfinished = Pool(pool).incomplete_sessions()
     if unfinished:
         _err.print(
@@ -49,34 +52,44 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
             markup=False,
         )
     if json_output:
-        print_json([{k: _plain(v) for k, v in row.items()} for row in table_df.to_dict(orient="records")])
+        print_json(rows)
         return EXIT_OK
-    count = len(table_df)
+    count = len(rows)
     title = f"{count} object{'' if count == 1 else 's'} measured in {pool}/"
     cells = {
-        "id": table_df["id"], "category": table_df["category"],
-        "mass (g)": [f"{mass_g:g}" for mass_g in table_df["mass_g"]],
-        "F* (N)": [f"{f_star_n:.2f}" for f_star_n in table_df["f_star_n"]],
-        "verified": ["yes" if verified else "no" for verified in table_df["f_star_verified"]],
-        "trial forces (N)": [", ".join(f"{f:.2f}" for f in forces) for forces in table_df["trial_forces_n"]],
-        "source": table_df["source"], "sessions": [str(n) for n in table_df["n_sessions"]],
+        "id": [row["id"] for row in rows], "category": [str(row["category"]) for row in rows],
+        "mass (g)": [f"{row['mass_g']:g}" if row["mass_g"] is not None else "-" for row in rows],
+        "F* (N)": [f"{row['f_star_n']:.2f}" for row in rows],
+        "verified": ["yes" if row["f_star_verified"] else "no" for row in rows],
+        "trial forces (N)": [", ".join(f"{f:.2f}" for f in row["trial_forces_n"]) for row in rows],
+        "source": [row["source"] for row in rows], "sessions": [str(row["n_sessions"]) for row in rows],
     }
     if _out.is_terminal and count <= RICH_TABLE_MAX_ROWS:
         table = Table(title=title)
         for column in cells:
             table.add_column(column)
-        for row in zip(*cells.values(), strict=True):
-            table.add_row(*row)
+        for cells_of_row in zip(*cells.values(), strict=True):
+            table.add_row(*cells_of_row)
         _out.print(table)
     else:  # a pipe, or too many rows for rich (about half a millisecond a row): plain columns, nothing cut
-        import pandas as pd
-
         print(title)
-        print(pd.DataFrame(cells).to_string(index=False, max_colwidth=None) if count else "")
+        if count:
+            print(plain_columns(cells))
     return EXIT_OK
 
 
-@pool_app.command("show")
+def plain_columns(cells: dict[str, list[str]]) -> str:
+    """Columns of text under their headers, two spaces apart, numbers right-aligned, nothing cut."""
+    numeric = {"mass (g)", "F* (N)", "sessions"}
+    widths = {header: max(len(header), *(len(cell) for cell in column)) for header, column in cells.items()}
+
+    def line(values: list[str]) -> str:
+        return "  ".join(value.rjust(widths[h]) if h in numeric else value.ljust(widths[h])
+                         for h, value in zip(cells, values, strict=True)).rstrip()
+
+    return "\n".join([line(list(cells)), *(line(list(row)) for row in zip(*cells.values(), strict=True))])
+
+
 @exits_cleanly
 def pool_show(
     object_id: str = typer.Argument(..., help="The object's id."),
@@ -111,8 +124,3 @@ def pool_show(
         _out.print(f"  in {s.dir}", markup=False)
     return EXIT_OK
 
-
-pool_app.command("describe")(describe_command)
-pool_app.command("import")(import_command)
-pool_app.command("pending")(pending_command)
-pool_app.command("check")(check_command)

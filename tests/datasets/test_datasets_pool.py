@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -306,7 +307,15 @@ def test_an_unlistable_pool_directory_is_a_pool_error(helpers: SimpleNamespace, 
             raise PermissionError(13, "Permission denied", str(self))
         return real_iterdir(self)
 
+    real_scandir = os.scandir
+
+    def scandir(path: str | Path):  # type: ignore[no-untyped-def]
+        if Path(path) == tmp_path / unlistable:
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_scandir(path)
+
     monkeypatch.setattr(Path, "iterdir", iterdir)
+    monkeypatch.setattr(os, "scandir", scandir)
     with pytest.raises(PoolError, match=f"{unlistable}: cannot list the pool: .*Permission denied"):
         load_pool_table(tmp_path) if unlistable == "objects" else pool.incomplete_sessions()
     result = CliRunner().invoke(app, ["pool", "list", "--pool", str(tmp_path)])
