@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 from forcepool.collector.campaign import CampaignInterrupted, CampaignResult, run_campaign
 from forcepool.collector.interrupts import OperatorInterrupt
+from forcepool.collector.live_view import LiveAddress
 from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.params import ProtocolParams
 from forcepool.datasets._json import json_default
@@ -69,6 +70,8 @@ class CatalogRunSetup:
     pool_root: Path
     seed: int
     parallel: bool = False
+    #: Where the live view is served (--live), or None; only a run of one job at a time has one.
+    live: LiveAddress | None = None
 
 
 @dataclass(frozen=True)
@@ -241,15 +244,18 @@ class CatalogRunResult:
 
 def measure_here(setup: CatalogRunSetup, objects: list[CatalogObject], *, skip_measured: bool,
                  on_outcome: ProgressCallback | None = None,
-                 on_trial_end: TrialEndCallback | None = None) -> CatalogRunResult:
+                 on_trial_end: TrialEndCallback | None = None,
+                 on_live_url: Callable[[str], None] | None = None) -> CatalogRunResult:
     """Measure ``objects`` one after another in this process, with one log worker for all.
 
     A stop (Ctrl-C, SIGTERM, SIGHUP) ends the object being measured in order and measures no more. on_outcome is
-    called as each object ends.
+    called as each object ends; on_live_url with the live view's URL once it is served (setup.live).
     """
     pool = Pool(setup.pool_root)
     run = CatalogRunResult()
-    with LogWorker() as log_worker, OperatorInterrupt() as interrupt:
+    with LogWorker(setup.live) as log_worker, OperatorInterrupt() as interrupt:
+        if log_worker.live_url is not None and on_live_url is not None:
+            on_live_url(log_worker.live_url)
         for obj in objects:
             done_in = already_measured(pool, obj.id, setup.params) if skip_measured else None
             try:

@@ -25,7 +25,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from forcepool.protocols.errors import PoolError
+from forcepool.collector.live_view import LiveAddress
+from forcepool.protocols.errors import ConfigurationError, PoolError
 
 _log = logging.getLogger(__name__)
 
@@ -35,14 +36,30 @@ _OPEN, _CLOSE = "_open", "_close"
 SEND_BUFFER_BYTES = 4 << 20
 # Finishing a log (the last chunk, the summary) takes milliseconds; this long means the worker is stuck.
 CLOSE_TIMEOUT_S = 60.0
-# The worker's messages back: a write failure as soon as it happens (a full disk), and the answer to a close.
+# The worker's messages back: a write failure as soon as it happens (a full disk), and the answer to a close;
+# with the live view, first its URL or why it could not start.
 _FAILED, _CLOSED = "failed", "closed"
+_LIVE, _LIVE_FAILED = "live", "live_failed"
+# Starting the live view (importing the SDK, binding the port) takes well under a second; this long means stuck.
+LIVE_START_TIMEOUT_S = 60.0
 
 
-def _serve(conn: Connection) -> None:
-    """The worker's loop: apply batches of calls to the open writer; answer each close with its error or None."""
-    from forcepool.datasets.trial_log import TrialLogWriter
+def _serve(conn: Connection, live: LiveAddress | None = None) -> None:
+    """The worker's loop: apply batches of calls to the open writer; answer each close with its error or None.
+    With ``live``, first start the live view there and answer with its URL (or why it could not start)."""
+    from forcepool.datasets.trial_log import MessageTee, TrialLogWriter
 
+    tee: MessageTee | None = None
+    if live is not None:
+        from forcepool.collector.live_view import LiveServer
+
+        try:
+            server = LiveServer(live)
+        except Exception as error:  # noqa: BLE001 - the control process reports it and stops
+            conn.send((_LIVE_FAILED, str(error)))
+            return
+        conn.send((_LIVE, server.url))
+        tee = server.publish
     writer: TrialLogWriter | None = None
     image_path: Path | None = None
     failure: str | None = None
@@ -58,7 +75,7 @@ def _serve(conn: Connection) -> None:
                 if name == _OPEN:
                     failure = None
                     log_path, epoch_ns, metadata, image_path = args
-                    writer = TrialLogWriter(log_path, epoch_ns, metadata)
+                    writer = TrialLogWriter(log_path, epoch_ns, metadata, tee=tee)
                 elif name == _CLOSE:
                     if writer is not None:
                         writer.close()
@@ -92,11 +109,14 @@ class LogWorker:
     re-imports the caller's main script.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, live: LiveAddress | None = None) -> None:
+        """Start the worker; with ``live``, it also serves the live view there (see forcepool.collector.live_view)
+        and :attr:`live_url` is its URL. ConfigurationError when the live view cannot start (a taken port)."""
         parent_socket, child_socket = socket.socketpair()
+        live_args = [] if live is None else ["--live", str(live)]
         try:
             self._process = subprocess.Popen(
-                [sys.executable, "-m", __name__, str(child_socket.fileno())],
+                [sys.executable, "-m", __name__, str(child_socket.fileno()), *live_args],
                 pass_fds=(child_socket.fileno(),),
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
@@ -111,6 +131,21 @@ class LogWorker:
         self._conn = Connection(parent_socket.detach())
         #: The worker's messages received but not yet handled (see _FAILED and _CLOSED).
         self._inbox: list[tuple[str, str | None]] = []
+        #: The live view's URL, when the worker serves one.
+        self.live_url: str | None = None
+        if live is not None:
+            self.live_url = self._wait_for_live_view(live)
+
+    def _wait_for_live_view(self, live: LiveAddress) -> str:
+        try:
+            answer = self._conn.recv() if self._conn.poll(LIVE_START_TIMEOUT_S) else None
+        except (EOFError, OSError):
+            answer = None
+        if answer is None or answer[0] != _LIVE:
+            self.shutdown()
+            raise ConfigurationError(str(answer[1]) if answer is not None
+                                     else f"live view on {live}: the trial log writer process did not start it")
+        return str(answer[1])
 
     @property
     def pid(self) -> int | None:
@@ -277,4 +312,4 @@ class QueuedTrialLog:
 
 if __name__ == "__main__":
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupt is for the control loop, even one sent here
-    _serve(Connection(int(sys.argv[1])))
+    _serve(Connection(int(sys.argv[1])), LiveAddress.parse(sys.argv[3]) if sys.argv[2:3] == ["--live"] else None)

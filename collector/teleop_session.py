@@ -24,6 +24,7 @@ no half-written session in the pool.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import shutil
 from dataclasses import dataclass
@@ -87,6 +88,7 @@ def run_teleop(
     teleop: TeleopParams | None = None,
     display: TeleopDisplay | None = None,
     display_every: int = 25,
+    log_worker: LogWorker | None = None,
 ) -> TeleopResult:
     """Run one teleop session of obj on rig and record it in pool (see the module docstring for what is kept).
 
@@ -102,7 +104,8 @@ def run_teleop(
     loop: _TeleopLoop | None = None
     released = False
     try:
-        with LogWorker() as log_worker, OperatorInterrupt() as interrupt:
+        with (contextlib.nullcontext(log_worker) if log_worker else LogWorker()) as log_worker, \
+                OperatorInterrupt() as interrupt:
             try:
                 rig.prepare_trial(physical_object(obj))
                 loop = _TeleopLoop(ctx, machine, log_worker, interrupt, display, display_every)

@@ -50,7 +50,8 @@ from forcepool.datasets._json import json_default
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 __all__ = [
-    "LOG_FORMAT_VERSION", "TOPICS", "JsonDecoderFactory", "TrialLog", "TrialLogWriter", "encode_png", "read_trial_log",
+    "LOG_FORMAT_VERSION", "TOPICS", "JsonDecoderFactory", "LogChannel", "MessageTee", "TrialLog", "TrialLogWriter",
+    "encode_png", "log_channels", "read_trial_log",
 ]
 
 logger = logging.getLogger(__name__)
@@ -108,6 +109,33 @@ _PROTOBUF_TOPICS: dict[str, type[CompressedImage] | type[Log]] = {"/camera/pregr
 TOPICS: dict[str, str] = {**{t: s for t, (s, _) in _JSON_SCHEMAS.items()},
                           **{t: c.DESCRIPTOR.full_name for t, c in _PROTOBUF_TOPICS.items()}}
 
+
+@dataclass(frozen=True)
+class LogChannel:
+    """One topic of a trial log as MCAP and Foxglove declare it: its message encoding ("json", "protobuf") and its
+    schema (name, encoding "jsonschema" or "protobuf", and the schema's bytes)."""
+
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+
+
+def log_channels() -> list[LogChannel]:
+    """The channels of every trial log, in the order they are registered: the same for the files and the live
+    view, so a Foxglove layout opens both."""
+    channels = [LogChannel(topic, "json", name, "jsonschema", json.dumps(schema).encode())
+                for topic, (name, schema) in _JSON_SCHEMAS.items()]
+    channels += [LogChannel(topic, "protobuf", message_class.DESCRIPTOR.full_name, "protobuf",
+                            build_file_descriptor_set(message_class).SerializeToString())
+                 for topic, message_class in _PROTOBUF_TOPICS.items()]
+    return channels
+
+
+#: Called with each message a writer logs: its topic, its log time in ns and its encoded bytes (see TrialLogWriter).
+MessageTee = Callable[[str, int, bytes], None]
+
 #: What a damaged or cut-short file can raise from the mcap, zstd and protobuf layers.
 _DAMAGED = (McapError, EOFError, ValueError, KeyError, TypeError, IndexError, struct.error, ZstdError, DecodeError)
 
@@ -159,9 +187,11 @@ class TrialLogWriter:
         epoch_ns: the session epoch in nanoseconds; every t_s given to the methods is seconds after it.
         metadata: metadata records by name (``protocol``, ``object``, ``rig``, ``trial``), each a dict whose
             values are stored as strings (JSON-encoded where not a string).
+        tee: also given every message as it is written (the live view), after the file has it.
     """
 
-    def __init__(self, path: Path, epoch_ns: int, metadata: Mapping[str, Mapping[str, Any]]) -> None:
+    def __init__(self, path: Path, epoch_ns: int, metadata: Mapping[str, Mapping[str, Any]],
+                 tee: MessageTee | None = None) -> None:
         if isinstance(epoch_ns, bool) or not isinstance(epoch_ns, int) or epoch_ns < 0:
             raise ConfigurationError(f"epoch_ns must be a non-negative int of nanoseconds, got {epoch_ns!r}")
         if not isinstance(metadata, Mapping):
@@ -187,25 +217,29 @@ class TrialLogWriter:
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD, chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library="forcepool")
         self._channels: dict[str, int] = {}
-        for topic, (schema_name, schema) in _JSON_SCHEMAS.items():
-            schema_id = self._writer.register_schema(name=schema_name, encoding="jsonschema",
-                                                     data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                                  schema_id=schema_id)
-        for topic, message_class in _PROTOBUF_TOPICS.items():
-            fds = build_file_descriptor_set(message_class)
-            schema_id = self._writer.register_schema(name=message_class.DESCRIPTOR.full_name, encoding="protobuf",
-                                                     data=fds.SerializeToString())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="protobuf",
-                                                                  schema_id=schema_id)
+        for channel in log_channels():
+            schema_id = self._writer.register_schema(name=channel.schema_name, encoding=channel.schema_encoding,
+                                                     data=channel.schema_data)
+            self._channels[channel.topic] = self._writer.register_channel(
+                topic=channel.topic, message_encoding=channel.message_encoding, schema_id=schema_id)
         self._writer.add_metadata(_OWN_METADATA, {"format_version": str(LOG_FORMAT_VERSION),
                                                   "epoch_ns": str(epoch_ns),
                                                   "json_keys": _ENCODE(json_keys)})
         for name, values in encoded.items():
             self._writer.add_metadata(name, values)
         # Bound methods and ids cached: the tactile path runs ~500 times per simulated second.
-        self._add = self._writer.add_message
+        self._add = self._writer.add_message if tee is None else self._teed(self._writer.add_message, tee)
         self._tactile_id = self._channels["/tactile"]
+
+    def _teed(self, add: Callable[[int, int, bytes, int], None], tee: MessageTee) -> Callable[[int, int, bytes, int],
+                                                                                             None]:
+        topics = {channel_id: topic for topic, channel_id in self._channels.items()}
+
+        def add_and_tee(channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
+            add(channel_id, log_time, data, publish_time)
+            tee(topics[channel_id], log_time, data)
+
+        return add_and_tee
 
     # -- time ---------------------------------------------------------------------------------------------
     def _ns(self, t_s: float) -> int:

@@ -94,3 +94,23 @@ def reflow(text: str) -> str:
 def print_json(data: Any) -> None:
     """One JSON document on stdout."""
     sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")
+
+
+LiveOption = typer.Option(
+    False, "--live", help="Serve the trial's topics to Foxglove while it runs (Open connection, Foxglove WebSocket, "
+    "at the URL printed; pip install 'forcepool[live]'). The layout is docs/foxglove-layout.json.",
+)
+LiveHostOption = typer.Option(
+    "127.0.0.1", "--live-host", help="Where --live listens: 127.0.0.1 for this machine, 0.0.0.0 for the network.",
+)
+LivePortOption = typer.Option(8765, "--live-port", min=0, max=65535, help="The --live port (0: any free one).")
+
+
+def live_address(live: bool, host: str, port: int) -> Any:
+    """The live view's address for --live (None without it), once its package is known to be installed."""
+    if not live:
+        return None
+    from forcepool.collector.live_view import LiveAddress, require_live_view
+
+    require_live_view()
+    return LiveAddress(host, port)

@@ -25,8 +25,12 @@ from forcepool.collector.catalog_display import CatalogProgress, catalog_summary
 from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_INTERRUPTED, EXIT_NEEDS_TELEOP, EXIT_OK
 from forcepool.collector.cli.options import (
     CatalogOption,
+    LiveHostOption,
+    LiveOption,
+    LivePortOption,
     PoolOption,
     RigOption,
+    live_address,
     lookup_object,
     print_json,
     protocol_params,
@@ -34,6 +38,7 @@ from forcepool.collector.cli.options import (
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.display import CampaignDisplay, summary_table
+from forcepool.collector.log_worker import LogWorker
 from forcepool.datasets.catalog import CatalogObject, load_catalog, load_catalog_files
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
@@ -117,6 +122,9 @@ def run(
         False, "--json", help="Print JSON on stdout and nothing else there: one object for one --object, an array "
         "of them for several objects or --all.",
     ),
+    live: bool = LiveOption,
+    live_host: str = LiveHostOption,
+    live_port: int = LivePortOption,
 ) -> int:
     """Measure the minimum grasp force F* of one object, several, or a whole catalog, and add the sessions to the
     pool.
@@ -141,7 +149,10 @@ def run(
         params = params.with_overrides(trials=trials)
     if verify is not None:
         params = params.with_overrides(verify=verify)
-    setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed)
+    setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed,
+                            live=live_address(live, live_host, live_port))
+    if setup.live is not None and (executor is Executor.RAY or (jobs or 1) > 1):
+        raise ConfigurationError("--live shows one object at a time: measure with --jobs 1 on the local executor")
     if measure_all or len(objects) > 1:
         return _run_many(setup, objects, jobs, _JobOptions(executor, ray_address, skip_measured), json_output)
     return _run_one(setup, objects[0], catalog, protocol, skip_measured, json_output)
@@ -159,10 +170,13 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[
         else:
             _err.print(f"{obj.id}: skipped, already measured with this protocol (session {done_in})", markup=False)
         return EXIT_OK
-    with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
+    with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig, \
+            LogWorker(setup.live) as log_worker:
+        if log_worker.live_url is not None:
+            _announce_live_view(log_worker.live_url)
         if json_output:
             try:
-                result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
+                result = run_campaign(the_rig, obj, params, experience_pool, seed=seed, log_worker=log_worker)
             except CampaignInterrupted as interrupted:  # stdout still gets the JSON of what was recorded
                 print_json(campaign_json(interrupted.result))
                 raise
@@ -172,7 +186,7 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject, catalog: Optional[list[
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,
                     on_step=display.step, on_trial_start=display.trial_started, on_trial_end=display.trial_ended,
-                    on_verification_lift=display.lift_started,
+                    on_verification_lift=display.lift_started, log_worker=log_worker,
                 )
     if json_output:
         print_json(campaign_json(result))
@@ -205,14 +219,18 @@ def _measure(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optiona
 
         return measure_with_ray(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
                                 address=options.ray_address, on_outcome=on_outcome)
-    jobs = min(jobs if jobs is not None else _default_jobs(setup.rig), len(objects))
+    jobs = min(jobs if jobs is not None else 1 if setup.live else _default_jobs(setup.rig), len(objects))
     check_parallel_rig(setup.rig, jobs)
     if jobs > 1:
         from forcepool.collector.campaign_jobs import measure_in_jobs
 
         return measure_in_jobs(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
                                on_outcome=on_outcome)
-    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome)
+    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome, on_live_url=_announce_live_view)
+
+
+def _announce_live_view(url: str) -> None:
+    _err.print(f"live view: {url} (in Foxglove: Open connection, Foxglove WebSocket)", markup=False, highlight=False)
 
 
 def _run_many(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], options: _JobOptions,

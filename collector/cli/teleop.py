@@ -20,16 +20,22 @@ from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
     JsonOption,
+    LiveHostOption,
+    LiveOption,
+    LivePortOption,
     PoolOption,
     ProtocolOption,
     RigOption,
     SeedOption,
+    live_address,
     lookup_object,
     print_json,
     protocol_params,
     reflow,
 )
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
+from forcepool.collector.live_view import LiveAddress
+from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.pending import pending_objects
 from forcepool.collector.teleop import TeleopParams
 from forcepool.collector.teleop_display import TeleopDisplay
@@ -108,9 +114,11 @@ def run_teleop_session(
     protocol: Optional[Path] = None,
     hold_s: Optional[float] = None,
     json_output: bool = False,
+    live: LiveAddress | None = None,
 ) -> int:
     """Open the rig, run one teleop session of object_id on it with standard input as the operator, print the
-    outcome, and return the exit code (see :func:`teleop_exit_code`)."""
+    outcome, and return the exit code (see :func:`teleop_exit_code`). With live, the session is served to Foxglove
+    as it runs (see forcepool.collector.live_view)."""
     obj = lookup_object(catalog, object_id)
     rig_spec = resolve_rig_spec(rig)
     params = protocol_params(protocol, rig_spec, force_limit_n)
@@ -127,12 +135,16 @@ def run_teleop_session(
         pending = {p.object_id: p for p in pending_objects(experience_pool)} if experience_pool.root.exists() else {}
         if obj.id in pending:
             console.print(f"{obj.id} needs teleoperation: {pending[obj.id].reason}", markup=False)
-        with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
+        with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig, \
+                LogWorker(live) as log_worker:
+            if log_worker.live_url is not None:
+                console.print(f"live view: {log_worker.live_url} (in Foxglove: Open connection, Foxglove WebSocket)",
+                              markup=False, highlight=False)
             with TeleopDisplay(console, obj.id, params.lift_height_mm, live=source.mode == "keys"
                                and console.is_terminal) as display:
                 result = run_teleop(
                     the_rig, obj, params, experience_pool, source=source, seed=seed, note=note, teleop=teleop,
-                    display=display,
+                    display=display, log_worker=log_worker,
                 )
     finally:
         source.close()
@@ -177,10 +189,13 @@ def teleop_command(
         None, "--hold-s", min=0.01, help="How long a lift must hold at the top without slip to count as held (1 s)."
     ),
     json_output: bool = JsonOption,
+    live: bool = LiveOption,
+    live_host: str = LiveHostOption,
+    live_port: int = LivePortOption,
 ) -> int:
     return run_teleop_session(
         err_console, object_id, rig, pool, note=note, force_limit_n=force_limit_n, seed=seed, catalog=catalog,
-        protocol=protocol, hold_s=hold_s, json_output=json_output,
+        protocol=protocol, hold_s=hold_s, json_output=json_output, live=live_address(live, live_host, live_port),
     )
 
 
