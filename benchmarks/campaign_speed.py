@@ -2,11 +2,12 @@
 
 Prints, measured in this run:
 - the whole `collect run --object mustard --json` command (Python start-up included): wall time, simulated
-  protocol time, and their ratio, the real-time factor (aim: at least 20);
-- the same campaign in process (no start-up), against the time its own `stepSimulation` calls took (bare
-  PyBullet stepping of the same scene, with the same contacts, for the same number of steps): their ratio is the
-  stack's overhead (aim: at most 2). For reference, bare stepping of the scene at rest (object between the open
-  pads, no contact) for the same number of steps is printed too.
+  protocol time, and their ratio, the real-time factor (aim: at least 40 on a quiet machine);
+- the same campaign in process (no start-up), in CPU time, against the CPU time its own `stepSimulation` calls
+  took (the physics floor: stepping the same scene, in the same contacts, for the same number of steps): their
+  ratio is the stack's overhead (aim: at most 1.5). For reference, bare stepping of the scene at rest (object
+  between the open pads, no contact) is printed too; it understates the floor, since stepping in contact costs
+  more.
 
 Usage: python benchmarks/campaign_speed.py [--repeats N]
 """
@@ -46,24 +47,25 @@ def command_run(workdir: Path) -> tuple[float, float]:
 
 
 def in_process_run(workdir: Path) -> tuple[float, float, int]:
-    """Wall time of the campaign in this process, the part of it spent in stepSimulation, and the step count."""
+    """CPU time of the campaign in this process, the part of it spent in stepSimulation, and the step count (CPU,
+    not wall time: a shared machine's load swings the wall clock 2-4x)."""
     obj = load_catalog().get(OBJECT_ID)
     stepping_s = 0.0
     step_simulation = pb.stepSimulation
 
     def timed_step(*args: object, **kwargs: object) -> object:
         nonlocal stepping_s
-        start_s = time.perf_counter()
+        start_s = time.process_time()
         result = step_simulation(*args, **kwargs)
-        stepping_s += time.perf_counter() - start_s
+        stepping_s += time.process_time() - start_s
         return result
 
     pb.stepSimulation = timed_step
     try:
         with open_rig("sim", seed=0) as rig:
-            start_s = time.perf_counter()
+            start_s = time.process_time()
             run_campaign(rig, obj, ProtocolParams(), Pool(workdir / "pool-inproc"), seed=0)
-            wall_s = time.perf_counter() - start_s
+            wall_s = time.process_time() - start_s
             steps = round(rig.clock.now_s() / rig.clock.period_s)
     finally:
         pb.stepSimulation = step_simulation
@@ -71,15 +73,15 @@ def in_process_run(workdir: Path) -> tuple[float, float, int]:
 
 
 def bare_stepping(steps: int) -> float:
-    """Wall time of `steps` bare stepSimulation calls on the same scene (mustard between the open pads)."""
+    """CPU time of `steps` bare stepSimulation calls on the same scene (mustard between the open pads)."""
     obj = load_catalog().get(OBJECT_ID)
     with open_rig("sim", seed=0) as rig:
         rig.prepare_trial(physical_object(obj))
         client = rig.world.client_id
-        start_s = time.perf_counter()
+        start_s = time.process_time()
         for _ in range(steps):
             pb.stepSimulation(physicsClientId=client)
-        return time.perf_counter() - start_s
+        return time.process_time() - start_s
 
 
 def main() -> None:
@@ -107,11 +109,11 @@ def main() -> None:
     print(f"campaign: {OBJECT_ID}, 3 trials, {steps} physics steps, {protocol_s:.1f} s simulated protocol time"
           f" (median of {args.repeats} runs)")
     print(f"collect run, whole command:     {command_s:6.2f} s wall, real-time factor {protocol_s / command_s:5.1f}x"
-          "  (aim >= 20x)")
-    print(f"campaign in process:            {in_process_s:6.2f} s wall, real-time factor "
+          "  (aim >= 40x)")
+    print(f"campaign in process:            {in_process_s:6.2f} s CPU,  real-time factor "
           f"{protocol_s / in_process_s:5.1f}x, {in_process_s * us:5.1f} us/step")
     print(f"  of which stepSimulation:      {stepping_s:6.2f} s, {stepping_s * us:5.1f} us/step")
-    print(f"stack overhead (campaign / its stepSimulation): {in_process_s / stepping_s:4.2f}x  (aim <= 2x)")
+    print(f"stack overhead (campaign / its stepSimulation): {in_process_s / stepping_s:4.2f}x  (aim <= 1.5x)")
     print(f"bare stepSimulation at rest:    {at_rest_s:6.2f} s, {at_rest_s * us:5.1f} us/step "
           f"(campaign / this: {in_process_s / at_rest_s:4.2f}x)")
     print(f"start-up and exit (command - in process): {command_s - in_process_s:5.2f} s")

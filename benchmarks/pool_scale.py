@@ -3,8 +3,9 @@
 
 The pools are imported from a generated Exp-Force CSV (one small PNG image per object; masses and forces spread as
 in the published pool). Aim: every command linear in the pool; report at 10,000 objects under 15 s of CPU and
-500 MB; `pool list` at 10,000 objects under 1 s of CPU. The last column is the CPU per object, which a linear
-command keeps about constant from one size to the next.
+500 MB; `pool list` at 10,000 objects under 1 s of CPU. The first `pool list` after the import reads every
+session and writes the pool's index; the commands after it read the index (see forcepool.datasets.pool_index).
+The last column is the CPU per object, which a linear command keeps about constant from one size to the next.
 
 Usage: python benchmarks/pool_scale.py [--sizes 1000 10000]
 """
@@ -61,6 +62,7 @@ def _commands(work: Path, table: Path) -> list[tuple[str, list[str]]]:
     pool = ["--pool", str(work / "pool")]
     return [
         ("pool import", [COLLECT, "pool", "import", str(table), "--format", "expforce-csv", *pool]),
+        ("pool list, 1st", [COLLECT, "pool", "list", *pool]),  # reads every session, writes the index
         ("pool list", [COLLECT, "pool", "list", *pool]),
         ("pool list --json", [COLLECT, "pool", "list", "--json", *pool]),
         ("pool show", [COLLECT, "pool", "show", "benchmark_object_7", *pool]),
