@@ -256,11 +256,11 @@ def measure_here(setup: CatalogRunSetup, objects: list[CatalogObject], *, skip_m
     with LogWorker(setup.live) as log_worker, OperatorInterrupt() as interrupt:
         if log_worker.live_url is not None and on_live_url is not None:
             on_live_url(log_worker.live_url)
-        for obj in objects:
-            done_in = already_measured(pool, obj.id, setup.params) if skip_measured else None
+        pending = deque(objects)
+        while (obj := next_to_measure(pending, pool, setup.params, skip_measured,
+                                      lambda skipped: run.add(skipped, on_outcome))) is not None:
             try:
-                outcome = (skipped_outcome(obj.id, done_in) if done_in is not None
-                           else measure_object(setup, obj, log_worker, interrupt, on_trial_end))
+                outcome = measure_object(setup, obj, log_worker, interrupt, on_trial_end)
             except KeyboardInterrupt:
                 run.stopped = True
                 break
