@@ -1,7 +1,6 @@
 """Objects measured in parallel: long-lived job processes, each measuring one object at a time on a rig of its own.
 
-Each job is a plain ``python -m forcepool.collector.campaign_jobs FD`` child in a session of its own, talking over a
-socket pair, as the log worker is: it imports the simulation and starts its log worker once, then measures every
+Each job is a child process of forcepool.collector.child_process, as the log worker is: it imports the simulation and starts its log worker once, then measures every
 object it is sent (:func:`forcepool.collector.catalog_campaign.measure_object`), so a catalog pays the start-up once
 per job, not once per object. Every job commits its sessions to the same pool; the pool's lock and atomic commits
 make that safe, and each object is sent to one job only, so it gets one session.
@@ -17,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import os
-import socket
 import subprocess
 import sys
 from collections import deque
@@ -35,6 +33,7 @@ from forcepool.collector.catalog_campaign import (
     measure_object,
     next_to_measure,
 )
+from forcepool.collector.child_process import start_child
 from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope
 from forcepool.collector.log_worker import LogWorker
 from forcepool.datasets.catalog import CatalogObject
@@ -81,18 +80,7 @@ class JobProcess:
     """One job process and its connection; :meth:`measure` sends it an object, :meth:`receive` reads its reports."""
 
     def __init__(self, setup: CatalogRunSetup) -> None:
-        parent_socket, child_socket = socket.socketpair()
-        try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", __name__, str(child_socket.fileno())],
-                pass_fds=(child_socket.fileno(),), stdin=subprocess.DEVNULL, start_new_session=True,
-            )
-        except OSError as error:
-            parent_socket.close()
-            raise PoolError(f"cannot start a job process: {error}") from None
-        finally:
-            child_socket.close()
-        self.conn = Connection(parent_socket.detach())
+        self._process, self.conn = start_child(__name__, [], "a job process")
         #: The object being measured, or None when idle.
         self.object_id: str | None = None
         self.conn.send(setup)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import signal
-import socket
 import subprocess
 import sys
 from multiprocessing.connection import Connection
@@ -25,6 +24,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from forcepool.collector.child_process import start_child
 from forcepool.collector.live_view import LiveAddress
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
@@ -104,31 +104,15 @@ def _serve(conn: Connection, live: LiveAddress | None = None) -> None:
 class LogWorker:
     """One worker process for the trial logs of a campaign. A context manager; leaving it stops the worker.
 
-    The worker is a plain ``python -m forcepool.collector.log_worker`` child in a session of its own (so a terminal's
-    Ctrl-C reaches only the control process), talking over a socket pair; unlike a multiprocessing child it never
-    re-imports the caller's main script.
+    The worker is a child process of forcepool.collector.child_process, talking over a socket pair.
     """
 
     def __init__(self, live: LiveAddress | None = None) -> None:
         """Start the worker; with ``live``, it also serves the live view there (see forcepool.collector.live_view)
         and :attr:`live_url` is its URL. ConfigurationError when the live view cannot start (a taken port)."""
-        parent_socket, child_socket = socket.socketpair()
-        live_args = [] if live is None else ["--live", str(live)]
-        try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", __name__, str(child_socket.fileno()), *live_args],
-                pass_fds=(child_socket.fileno(),),
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-        except OSError as error:
-            parent_socket.close()
-            raise PoolError(f"cannot start the trial log writer process: {error}") from None
-        finally:
-            child_socket.close()
-        # Room for the first seconds of messages while the worker is still importing (the kernel caps the size).
-        parent_socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
-        self._conn = Connection(parent_socket.detach())
+        # Room in the send buffer for the first seconds of messages while the worker is still importing.
+        self._process, self._conn = start_child(__name__, [] if live is None else ["--live", str(live)],
+                                                "the trial log writer process", SEND_BUFFER_BYTES)
         #: The worker's messages received but not yet handled (see _FAILED and _CLOSED).
         self._inbox: list[tuple[str, str | None]] = []
         #: The live view's URL, when the worker serves one.
