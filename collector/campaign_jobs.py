@@ -1,8 +1,9 @@
 """Objects measured in parallel: long-lived job processes, each measuring one object at a time on a rig of its own.
 
-Each job is a child process of forcepool.collector.child_process, as the log worker is: it imports the simulation and starts its log worker once, then measures every
-object it is sent (:func:`forcepool.collector.catalog_campaign.measure_object`), so a catalog pays the start-up once
-per job, not once per object. Every job commits its sessions to the same pool; the pool's lock and atomic commits
+Each job is a child process of forcepool.collector.child_process, as the log worker is: it imports the simulation
+and starts its log worker once, then measures every object it is sent
+(:func:`forcepool.collector.catalog_campaign.measure_object`), so a catalog pays the start-up once per job, not once
+per object. Every job commits its sessions to the same pool; the pool's lock and atomic commits
 make that safe, and each object is sent to one job only, so it gets one session.
 
 Signals: being in sessions of their own, the jobs do not see a terminal's Ctrl-C. The parent catches SIGINT, SIGTERM

@@ -34,7 +34,7 @@ COMMANDS: dict[str, LazyCommand] = {
                             "against the pool's F*: MAE, RMSE and the paper's Appropriate, Overestimate and "
                             "Insufficient shares."),
     "objects": LazyCommand("forcepool.collector.cli.objects:objects_app", "The object catalog."),
-    "pool": LazyCommand("forcepool.collector.cli.pool:pool_app", "The experience pool."),
+    "pool": LazyCommand("forcepool.collector.cli.pool_group:pool_app", "The experience pool."),
     "log": LazyCommand("forcepool.collector.cli.analysis:log_app", "The trial logs (MCAP, one per trial)."),
     "emulate": LazyCommand("forcepool.collector.cli.emulate:emulate_app", "Run a device emulator on a "
                            "pseudo-terminal (linked at --link) until Ctrl-C."),

@@ -1,4 +1,4 @@
-"""``collect pool``: the experience pool: list, show, describe, import, pending, check."""
+"""``collect pool list`` and ``collect pool show``: the pool's table and one object's sessions."""
 
 from __future__ import annotations
 
@@ -8,30 +8,12 @@ import typer
 from rich.table import Table
 
 from forcepool.collector.cli.exit_codes import EXIT_OK
-from forcepool.collector.cli.lazy import LazyCommand, LazyGroup
 from forcepool.collector.cli.options import JsonOption, PoolOption, print_json
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import pool_table_rows
 from forcepool.protocols.errors import ConfigurationError
 
-_HERE = "forcepool.collector.cli"
-
-
-class PoolGroup(LazyGroup):
-    """`collect pool`'s subcommands, each imported when it runs (`pool list` does not wait for the importers)."""
-
-    lazy_commands = {
-        "list": LazyCommand(f"{_HERE}.pool:pool_list"),
-        "show": LazyCommand(f"{_HERE}.pool:pool_show"),
-        "describe": LazyCommand(f"{_HERE}.pool_data:describe_command"),
-        "import": LazyCommand(f"{_HERE}.pool_data:import_command"),
-        "pending": LazyCommand(f"{_HERE}.teleop:pending_command"),
-        "check": LazyCommand(f"{_HERE}.pool_data:check_command"),
-    }
-
-
-pool_app = typer.Typer(cls=PoolGroup, help="The experience pool.", no_args_is_help=True)
 _err = err_console
 _out = out_console
 
