@@ -27,7 +27,14 @@ Baselines (:data:`BASELINES`):
   embedding of name and description (word 1-2-grams and character 3-5-grams, computed with scipy: offline, nothing
   to download). This is Exp-Force's retrieval step without the vision-language model.
 - ``random-exp``: the mean F* of k experiences drawn at random from the fold's pool.
-- ``mass-regression``: a least-squares line F* = a mass_g + b fitted on the fold's pool, for rigs that weigh objects.
+- ``mass-regression``: a power law F* = c mass_g^a, a least-squares line on a log-log scale fitted on the fold's
+  pool (:class:`PowerLaw`). F* grows less than linearly with mass (heavier objects tend to be grippier), which a
+  straight line misses.
+- ``mass-knn``: the power law's force at the query's mass, corrected by the k textually nearest experiences' mean
+  log deviation from the law (name and description neighbours combined with mass).
+
+Both mass baselines take an object's measured mass (``mass_g_measured``) where the pool table has it, else the
+catalog's ``mass_g``.
 
 This module is data only: it imports nothing of drivers, sim or collector.
 """
@@ -58,6 +65,7 @@ __all__ = [
     "APPROPRIATE",
     "OUTCOMES",
     "SCORE_COLUMNS",
+    "PowerLaw",
     "Scores",
     "TfidfEmbedder",
     "cross_validate",
@@ -342,20 +350,25 @@ def _median_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.
     return np.full(len(queries), float(np.median(pool["f_star_n"].to_numpy(dtype=float))))
 
 
-def _nearest_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.random.Generator) -> np.ndarray:
+def _nearest_experiences(pool: pd.DataFrame, queries: pd.DataFrame, k: int) -> np.ndarray:
+    """The (len(queries), min(k, len(pool))) positions in pool of each query's most similar experiences by the
+    TF-IDF cosine similarity of name and description, most similar first (ties to the one that comes first)."""
     pool_texts = [_object_text(row) for row in pool.itertuples(index=False)]
     query_texts = [_object_text(row) for row in queries.itertuples(index=False)]
     embedder = TfidfEmbedder(pool_texts)
     experiences = embedder.embed_sparse(pool_texts).T.tocsc()
     queries_embedded = embedder.embed_sparse(query_texts)
-    forces = pool["f_star_n"].to_numpy(dtype=float)
     count = min(k, len(pool))
-    means = np.empty(len(queries))
+    nearest = np.empty((len(queries), count), dtype=np.int64)
     for start in range(0, len(queries), _QUERY_CHUNK):  # a chunk of the similarity matrix at a time
         similarity = (queries_embedded[start:start + _QUERY_CHUNK] @ experiences).toarray()
-        # Stable sort of the negated similarity: ties go to the experience that comes first (by id).
-        nearest = np.argsort(-similarity, axis=1, kind="stable")[:, :count]
-        means[start:start + _QUERY_CHUNK] = forces[nearest].mean(axis=1)
+        nearest[start:start + _QUERY_CHUNK] = np.argsort(-similarity, axis=1, kind="stable")[:, :count]
+    return nearest
+
+
+def _nearest_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.random.Generator) -> np.ndarray:
+    forces = pool["f_star_n"].to_numpy(dtype=float)
+    means: np.ndarray = forces[_nearest_experiences(pool, queries, k)].mean(axis=1)
     return means
 
 
@@ -365,21 +378,74 @@ def _random_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.
     return np.array([forces[rng.choice(len(forces), size=count, replace=False)].mean() for _ in range(len(queries))])
 
 
+def _masses_g(table: pd.DataFrame) -> np.ndarray:
+    """Each object's mass in g: the one weighed on the rig (``mass_g_measured``) where the table has it, else the
+    catalog's (``mass_g``); NaN where neither is known."""
+    catalog_g: np.ndarray = table["mass_g"].to_numpy(dtype=float)
+    if "mass_g_measured" not in table.columns:
+        return catalog_g
+    measured_g = table["mass_g_measured"].to_numpy(dtype=float)
+    mass_g: np.ndarray = np.where(np.isfinite(measured_g) & (measured_g > 0), measured_g, catalog_g)
+    return mass_g
+
+
+def _query_masses_g(queries: pd.DataFrame, baseline: str) -> np.ndarray:
+    mass_g = _masses_g(queries)
+    unweighed = queries["id"][~(np.isfinite(mass_g) & (mass_g > 0))].tolist()
+    if unweighed:
+        raise ConfigurationError(f"{baseline} needs every object's mass_g; {', '.join(unweighed)} has none")
+    return mass_g
+
+
+#: Forces below this are taken as this in the logarithm of the log-log fit (an F* of 0 N has none).
+_LOG_FORCE_FLOOR_N = 0.01
+
+
+@dataclass(frozen=True)
+class PowerLaw:
+    """F* = scale_n * mass_g ** exponent: a least-squares line through (log mass_g, log F*) of the experiences."""
+
+    exponent: float
+    scale_n: float
+
+    @classmethod
+    def fit(cls, pool: pd.DataFrame) -> PowerLaw:
+        """Fit on the experiences with a known mass (a pool of one mass only gives the geometric mean F*)."""
+        mass_g = _masses_g(pool)
+        log_force = np.log(np.maximum(pool["f_star_n"].to_numpy(dtype=float), _LOG_FORCE_FLOOR_N))
+        known = np.isfinite(mass_g) & (mass_g > 0)
+        if np.unique(mass_g[known]).size < 2:  # no slope to fit
+            return cls(0.0, float(np.exp(log_force[known].mean() if known.any() else log_force.mean())))
+        design = np.column_stack([np.log(mass_g[known]), np.ones(int(known.sum()))])
+        (exponent, log_scale), *_ = np.linalg.lstsq(design, log_force[known], rcond=None)
+        return cls(float(exponent), float(np.exp(log_scale)))
+
+    def force_n(self, mass_g: np.ndarray) -> np.ndarray:
+        """The fitted force in N at each mass in g."""
+        predicted: np.ndarray = self.scale_n * np.power(mass_g, self.exponent)
+        return predicted
+
+
 def _mass_regression_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int,
                               rng: np.random.Generator) -> np.ndarray:
-    mass_g = pool["mass_g"].to_numpy(dtype=float)
-    forces = pool["f_star_n"].to_numpy(dtype=float)
-    known = np.isfinite(mass_g)
-    query_mass_g = queries["mass_g"].to_numpy(dtype=float)
-    unweighed = queries["id"][~np.isfinite(query_mass_g)].tolist()
-    if unweighed:
-        raise ConfigurationError(f"mass-regression needs every object's mass_g; {', '.join(unweighed)} has none")
-    if np.unique(mass_g[known]).size < 2:  # no slope to fit: the mean force
-        mean = float(forces[known].mean()) if known.any() else float(forces.mean())
-        return np.full(len(queries), mean)
-    design = np.column_stack([mass_g[known], np.ones(int(known.sum()))])
-    (slope, intercept), *_ = np.linalg.lstsq(design, forces[known], rcond=None)
-    predicted: np.ndarray = np.maximum(slope * query_mass_g + intercept, 0.0)  # a force below zero means nothing
+    return PowerLaw.fit(pool).force_n(_query_masses_g(queries, "mass-regression"))
+
+
+def _mass_knn_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.random.Generator) -> np.ndarray:
+    """The power law's force at the query's mass, times the geometric mean of how far the k textually nearest
+    experiences lie above or below the law: the neighbours say how grippy the kind of object is, the mass how
+    heavy this one is. Equivalently, the geometric mean of the neighbours' F*, each carried to the query's mass
+    along the law."""
+    query_mass_g = _query_masses_g(queries, "mass-knn")
+    law = PowerLaw.fit(pool)
+    pool_mass_g = _masses_g(pool)
+    known = np.isfinite(pool_mass_g) & (pool_mass_g > 0)
+    forces = np.maximum(pool["f_star_n"].to_numpy(dtype=float), _LOG_FORCE_FLOOR_N)
+    # An experience without a mass says nothing of its place against the law: it counts as on it.
+    log_residual = np.zeros(len(pool))
+    log_residual[known] = np.log(forces[known]) - np.log(law.force_n(pool_mass_g[known]))
+    nearest = _nearest_experiences(pool, queries, k)
+    predicted: np.ndarray = law.force_n(query_mass_g) * np.exp(log_residual[nearest].mean(axis=1))
     return predicted
 
 
@@ -389,6 +455,7 @@ BASELINES: dict[str, Baseline] = {
     "exp-force-avg": _nearest_baseline,
     "random-exp": _random_baseline,
     "mass-regression": _mass_regression_baseline,
+    "mass-knn": _mass_knn_baseline,
 }
 
 
@@ -405,8 +472,8 @@ def cross_validate(pool_table: pd.DataFrame, baseline: str, folds: int = 5, k: i
     """Predict every measured object's force with a baseline under K-fold cross-validation.
 
     Each object is predicted once, from the experiences of the other folds (the export's kfold_splits with folds
-    and seed); k is the number of experiences exp-force-avg and random-exp average (fewer if the fold's pool is
-    smaller). Deterministic for a seed. Returns one row per object: id, category, mass_g, f_star_n,
+    and seed); k is the number of experiences exp-force-avg, random-exp and mass-knn draw on (fewer if the fold's
+    pool is smaller). Deterministic for a seed. Returns one row per object: id, category, mass_g, f_star_n,
     predicted_force_n (N) and fold (0-based), sorted by id.
     """
     import pandas as pd

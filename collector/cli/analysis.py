@@ -128,10 +128,10 @@ def evaluate_command(
     baseline: Optional[str] = typer.Option(
         None, "--baseline",
         help="Score a built-in baseline under K-fold cross-validation: median, exp-force-avg, random-exp, "
-        "mass-regression, or all.",
+        "mass-regression (log-log), mass-knn, or all.",
     ),
     folds: int = typer.Option(5, "--folds", help="Cross-validation folds (baselines)."),
-    k: int = typer.Option(7, "--k", help="Experiences averaged per prediction (exp-force-avg, random-exp)."),
+    k: int = typer.Option(7, "--k", help="Experiences per prediction (exp-force-avg, random-exp, mass-knn)."),
     seed: int = typer.Option(
         0, "--seed", min=0, help="Seed of the fold split and of random-exp (same seed, same scores)."
     ),

@@ -209,10 +209,11 @@ def test_evaluate_baselines(pool_dir: Path, tmp_path: Path) -> None:
     args = ["evaluate", "--baseline", "all", "--folds", "4", "--k", "3", "--seed", "2", "--pool", str(pool_dir)]
     result = runner.invoke(app, [*args, "--csv", str(out)])
     assert result.exit_code == 0, result.output
-    for method in ("median", "exp-force-avg", "random-exp", "mass-regression"):
+    methods = ["median", "exp-force-avg", "random-exp", "mass-regression", "mass-knn"]
+    for method in methods:
         assert method in result.stdout
     scores = pd.read_csv(out)
-    assert list(scores["method"]) == ["median", "exp-force-avg", "random-exp", "mass-regression"]
+    assert list(scores["method"]) == methods
     assert (scores["n"] == 8).all() and (scores["category"] == "all").all()
     again = runner.invoke(app, [*args, "--json"])
     assert again.exit_code == 0, again.output
@@ -237,7 +238,7 @@ def test_an_imported_expforce_csv_is_scored_by_mass_regression(tmp_path: Path) -
     --folds 5` prints the MAE table."""
     rows = ["Object,Image,Mass,Gripping Force"]
     for i, mass_g in enumerate([5, 20, 45, 80, 120, 180, 260, 350, 500, 700, 950, 1200]):
-        rows.append(f"gadget {i},,{mass_g},{0.25 * round((0.005 * mass_g + 0.5) / 0.25):.2f}")
+        rows.append(f"gadget {i},,{mass_g},{0.25 * max(1, round(0.06 * mass_g ** 0.75 / 0.25)):.2f}")
     published = tmp_path / "expforce.csv"
     published.write_text("\n".join(rows) + "\n")
     import_expforce_csv(tmp_path / "pool", published)
@@ -246,4 +247,4 @@ def test_an_imported_expforce_csv_is_scored_by_mass_regression(tmp_path: Path) -
     assert result.exit_code == 0, result.output
     assert "mass-regression" in result.stdout and "MAE" in result.stdout
     [row] = pd.read_csv(tmp_path / "scores.csv").to_dict(orient="records")
-    assert row["n"] == 12 and row["mae_n"] < 0.2  # F* is a line of mass rounded to 0.25 N
+    assert row["n"] == 12 and row["mae_n"] < 0.2  # F* is a power law of mass rounded to 0.25 N

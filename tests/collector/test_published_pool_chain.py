@@ -47,3 +47,26 @@ def test_import_of_a_published_csv_then_a_baseline_prints_the_mae_table(tmp_path
     assert int(cells[1]) == len(ROWS)
     mae_n = float(cells[2])
     assert 0 < mae_n < 3.0  # a fit on mass, scored on held-out folds: finite and far below the force range
+
+
+def test_the_published_129_object_pool_imported_then_every_baseline_in_one_table(
+        tmp_path: Path, published_pool_files: tuple[Path, Path]) -> None:
+    """The issue's figure: on the paper's published pool, under its 5-fold protocol, the best built-in baseline is at
+    0.42 N MAE or below, and `--baseline all` prints every baseline in one table."""
+    csv_path, images = published_pool_files
+    imported = run("pool", "import", str(csv_path), "--format", "expforce-csv", "--images", str(images), cwd=tmp_path)
+    assert imported.returncode == 0, imported.stderr
+    assert "imported 129 object(s)" in imported.stdout
+
+    scored = run("evaluate", "--baseline", "all", "--folds", "5", cwd=tmp_path)
+    assert scored.returncode == 0, scored.stderr
+    header = next(line for line in scored.stdout.splitlines() if line.startswith("method"))
+    assert "MAE" in header
+    mae_n = {}
+    for line in scored.stdout.splitlines():
+        cells = [cell.strip() for cell in line.replace("│", "|").split("|")]
+        if len(cells) > 2 and cells[1] == "129":
+            mae_n[cells[0]] = float(cells[2])
+    assert list(mae_n) == ["median", "exp-force-avg", "random-exp", "mass-regression", "mass-knn"]
+    assert min(mae_n.values()) <= 0.42
+    assert mae_n["mass-knn"] < mae_n["mass-regression"] < mae_n["exp-force-avg"] < mae_n["median"]

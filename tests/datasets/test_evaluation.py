@@ -25,7 +25,8 @@ from forcepool.datasets.evaluation import (
     score,
 )
 from forcepool.datasets.export import kfold_splits
-from forcepool.datasets.pool_table import POOL_TABLE_COLUMNS
+from forcepool.datasets.import_pool import import_expforce_csv
+from forcepool.datasets.pool_table import POOL_TABLE_COLUMNS, load_pool_table
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 
@@ -169,22 +170,53 @@ def test_median_baseline_predicts_the_median_of_the_other_folds() -> None:
         assert all(predicted.loc[q, "predicted_force_n"] == expected for q in split["query"])
 
 
-def test_mass_regression_is_exact_on_a_linear_pool() -> None:
-    rows = [(f"o{i}", "cuboid", m, 0.0125 * m + 0.5, "") for i, m in enumerate([5, 40, 80, 120, 300, 520, 810, 1384])]
+def test_mass_regression_is_exact_on_a_power_law_pool() -> None:
+    rows = [(f"o{i}", "cuboid", m, 0.05 * m ** 0.8, "") for i, m in enumerate([1, 5, 40, 80, 120, 300, 520, 1384])]
     predicted = cross_validate(pool_table(rows), "mass-regression", folds=4, seed=0)
-    assert np.allclose(predicted["predicted_force_n"], predicted["f_star_n"], atol=1e-9)
+    assert np.allclose(predicted["predicted_force_n"], predicted["f_star_n"], rtol=1e-9)
     [row] = evaluate_baselines(pool_table(rows), "mass-regression", folds=4).to_dict(orient="records")
-    assert row["mae_n"] == pytest.approx(0.0, abs=1e-9) and row["appropriate_pct"] == 100.0
+    assert row["mae_n"] == pytest.approx(0.0, abs=1e-9)
+    law = evaluation.PowerLaw.fit(pool_table(rows))
+    assert (law.exponent, law.scale_n) == pytest.approx((0.8, 0.05))
 
 
-def test_mass_regression_without_a_slope_predicts_the_mean_and_never_a_negative_force() -> None:
+def test_mass_regression_without_a_slope_predicts_the_geometric_mean_and_never_a_negative_force() -> None:
     flat = [(f"o{i}", "odd", 100.0, f, "") for i, f in enumerate([1.0, 2.0, 3.0, 4.0])]
     predicted = cross_validate(pool_table(flat), "mass-regression", folds=4, seed=0).set_index("id")
-    assert predicted.loc["o0", "predicted_force_n"] == pytest.approx(3.0)  # mean of 2, 3, 4
+    assert predicted.loc["o0", "predicted_force_n"] == pytest.approx(24 ** (1 / 3))  # of 2, 3 and 4
     steep = [("a", "odd", 100.0, 1.0, ""), ("b", "odd", 200.0, 5.0, ""), ("c", "odd", 300.0, 9.0, ""),
-             ("tiny", "odd", 1.0, 0.25, "")]
+             ("tiny", "odd", 1.0, 0.0, "")]
     predicted = cross_validate(pool_table(steep), "mass-regression", folds=4, seed=0).set_index("id")
-    assert predicted.loc["tiny", "predicted_force_n"] == 0.0  # the line gives -2.96 N
+    assert (predicted["predicted_force_n"] > 0).all()  # a straight line gives -2.96 N for the 1 g object
+    assert predicted.loc["tiny", "predicted_force_n"] < 0.01
+
+
+def test_mass_baselines_prefer_the_measured_mass_where_the_table_has_one() -> None:
+    rows = [(f"o{i}", "cuboid", m, 0.05 * m ** 0.8, "") for i, m in enumerate([5, 40, 80, 120, 300, 520])]
+    table = pool_table(rows)
+    truth = table["mass_g"].copy()
+    table["mass_g"] = 1000.0  # a catalog that is wrong for every object...
+    table["mass_g_measured"] = truth  # ...and the rig's scale right for all but one, which it could not weigh
+    table.loc[0, "mass_g_measured"] = float("nan")
+    table.loc[0, "mass_g"] = truth[0]
+    for name in ("mass-regression", "mass-knn"):
+        predicted = cross_validate(table, name, folds=3, seed=0)
+        assert np.allclose(predicted["predicted_force_n"], predicted["f_star_n"], rtol=1e-9), name
+
+
+def test_mass_knn_carries_the_neighbours_offset_from_the_power_law_to_the_querys_mass() -> None:
+    # Two kinds on one power law each: rubber things hold at half the force of glass things of the same mass.
+    masses = [10.0, 20.0, 40.0, 80.0, 160.0, 320.0, 640.0, 1280.0]
+    rows = [(f"glass_{m:.0f}", "odd", m, 0.1 * m ** 0.7, "a slippery glass jar") for m in masses]
+    rows += [(f"rubber_{m:.0f}", "odd", m, 0.05 * m ** 0.7, "a grippy rubber ball") for m in masses]
+    # Leave-one-out with k = 3: each object's neighbours are three of its own kind, at other masses.
+    table = pool_table(rows)
+    knn = cross_validate(table, "mass-knn", folds=len(rows), k=3, seed=0)
+    plain = cross_validate(table, "mass-regression", folds=len(rows), seed=0)
+    knn_error = np.abs(knn["predicted_force_n"] / knn["f_star_n"] - 1)
+    plain_error = np.abs(plain["predicted_force_n"] / plain["f_star_n"] - 1)
+    assert (plain_error > 0.25).all()  # mass alone cannot tell glass from rubber: about 1.4 times off either way
+    assert (knn_error < 0.1).all(), knn_error.max()
 
 
 def test_exp_force_avg_retrieves_the_textually_nearest_experience() -> None:
@@ -241,11 +273,11 @@ def test_evaluate_baselines_rows_and_per_category() -> None:
     scores = evaluate_baselines(pool_table(rows), "all", folds=3, k=2, seed=0, per_category=True)
     assert list(scores.columns) == SCORE_COLUMNS
     overall = scores[scores["category"] == "all"]
-    assert list(overall["method"]) == ["median", "exp-force-avg", "random-exp", "mass-regression"]
+    assert list(overall["method"]) == ["median", "exp-force-avg", "random-exp", "mass-regression", "mass-knn"]
     assert (overall["n"] == 12).all()
     shares = overall[["appropriate_pct", "overestimate_pct", "insufficient_pct"]].sum(axis=1)
     assert np.allclose(shares, 100.0)
-    assert len(scores) == 4 + 4 * 2 and set(scores["category"]) == {"all", "cuboid", "odd"}
+    assert len(scores) == 5 + 5 * 2 and set(scores["category"]) == {"all", "cuboid", "odd"}
     only = evaluate_baselines(pool_table(rows), ["median", "mass-regression"], folds=3)
     assert list(only["method"]) == ["median", "mass-regression"]
 
@@ -266,6 +298,8 @@ def test_baseline_errors() -> None:
     unweighed.loc[0, "mass_g"] = None
     with pytest.raises(ConfigurationError, match="mass-regression needs every object's mass_g; egg has none"):
         cross_validate(unweighed, "mass-regression", folds=3)
+    with pytest.raises(ConfigurationError, match="mass-knn needs every object's mass_g; egg has none"):
+        cross_validate(unweighed, "mass-knn", folds=3)
 
 
 def test_write_scores_csv_round_trips(tmp_path: Path) -> None:
@@ -274,3 +308,20 @@ def test_write_scores_csv_round_trips(tmp_path: Path) -> None:
     back = pd.read_csv(path)
     assert list(back.columns) == SCORE_COLUMNS
     assert back.loc[0, "mae_n"] == pytest.approx(scores.loc[0, "mae_n"], abs=1e-4)
+
+
+# -- the published pool ------------------------------------------------------------------------------------------
+def test_on_the_published_pool_the_best_baseline_beats_the_papers_best_vlm(
+        tmp_path: Path, published_pool_files: tuple[Path, Path]) -> None:
+    csv_path, images = published_pool_files
+    import_expforce_csv(tmp_path / "pool", csv_path, images_dir=images)
+    table = load_pool_table(tmp_path / "pool")
+    assert len(table) == 129
+    scores = evaluate_baselines(table, "all", folds=5, k=7, seed=0).set_index("method")["mae_n"]
+    # The known figures of the simple baselines (median 0.88 N, the name kNN 0.65 N) ...
+    assert scores["median"] == pytest.approx(0.88, abs=0.01)
+    assert scores["exp-force-avg"] == pytest.approx(0.65, abs=0.02)
+    # ... and the mass baselines below the bar of 0.42 N (the paper's best VLM: 0.43 N).
+    assert scores["mass-regression"] == pytest.approx(0.41, abs=0.005)
+    assert scores["mass-knn"] == pytest.approx(0.38, abs=0.01)
+    assert scores.min() <= 0.42
