@@ -58,7 +58,10 @@ class DescriptionEntry:
         text: the description (stripped of surrounding whitespace, never empty).
         time: ISO 8601 UTC time the entry was added.
         batch_id: the batch file that holds it (entries added together share one).
-        origin: where it came from: ``"cli"`` for one given with ``--text``, ``"csv:<path>"`` for a bulk file.
+        origin: where it came from: ``"cli"`` for one given with ``--text``, ``"csv:<path>"`` for a bulk file,
+            ``"vlm"`` for one a vision-language model wrote (``collect pool describe --auto``).
+        model: the model that wrote it (None for a person's).
+        prompt_version: the version of the prompt file the model was given (None for a person's).
     """
 
     object_id: str
@@ -66,6 +69,8 @@ class DescriptionEntry:
     time: str
     batch_id: str
     origin: str
+    model: str | None = None
+    prompt_version: str | None = None
 
 
 def _clean_text(text: object, where: str) -> str:
@@ -99,8 +104,11 @@ def _check_known(pool: Pool, object_ids: Sequence[str], where: dict[str, str] | 
 
 def add_descriptions(
     pool_root: Path, items: Sequence[tuple[str, str]], *, origin: str = "cli", now: datetime | None = None,
+    model: str | None = None, prompt_version: str | None = None,
 ) -> list[DescriptionEntry]:
     """Add one description per (object_id, text) pair, all in one atomic batch; return the entries written.
+
+    model and prompt_version say which model wrote the texts from which prompt (both kept with each entry).
 
     Every object must have at least one session in the pool (ConfigurationError otherwise, naming it and the closest
     ids); texts are stripped and must not be empty; an object may appear once per batch. Nothing is written unless
@@ -123,10 +131,12 @@ def add_descriptions(
     stamp = (now or datetime.now(timezone.utc)).astimezone(timezone.utc)
     batch_id = new_session_id(stamp)
     time = stamp.isoformat(timespec="microseconds").replace("+00:00", "Z")
-    entries = [DescriptionEntry(object_id, text, time, batch_id, origin) for object_id, text in cleaned]
+    entries = [DescriptionEntry(object_id, text, time, batch_id, origin, model, prompt_version)
+               for object_id, text in cleaned]
+    by_model = {} if model is None else {"model": model, "prompt_version": prompt_version}
     document = DescriptionBatch(
         format_version=FORMAT_VERSION, batch_id=batch_id, created_at=time, origin=origin,
-        entries=[DescriptionItem(object_id=e.object_id, text=e.text, time=e.time) for e in entries],
+        entries=[DescriptionItem(object_id=e.object_id, text=e.text, time=e.time, **by_model) for e in entries],
     )
     directory = pool.root / DESCRIPTIONS_DIR
     final = directory / f"{batch_id}.json"
@@ -165,7 +175,8 @@ def _read_batch(path: Path) -> list[DescriptionEntry]:
     if not isinstance(document, dict):
         raise PoolError(f"{path}: corrupt description file (not a JSON object)")
     batch = validate_model(DescriptionBatch, document, str(path), error=PoolError, noun="field")
-    return [DescriptionEntry(item.object_id, item.text, item.time, path.stem, batch.origin) for item in batch.entries]
+    return [DescriptionEntry(item.object_id, item.text, item.time, path.stem, batch.origin, item.model,
+                             item.prompt_version) for item in batch.entries]
 
 
 def _all_entries(pool_root: Path) -> list[DescriptionEntry]:

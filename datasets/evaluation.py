@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,6 +60,7 @@ if TYPE_CHECKING:  # pandas costs a third of a second to import
 
 __all__ = [
     "BASELINES",
+    "Baseline",
     "INSUFFICIENT",
     "OVERESTIMATE",
     "APPROPRIATE",
@@ -73,6 +74,8 @@ __all__ = [
     "evaluate_predictions",
     "judge_force",
     "kfold_splits",
+    "nearest_experiences",
+    "object_text",
     "read_predictions",
     "score",
     "write_scores_csv",
@@ -333,7 +336,7 @@ class TfidfEmbedder:
         return stacked
 
 
-def _object_text(row: object) -> str:
+def object_text(row: object) -> str:
     """The text an object is retrieved by: its name and description."""
     name = getattr(row, "name", None)
     description = getattr(row, "description", None)
@@ -350,11 +353,11 @@ def _median_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.
     return np.full(len(queries), float(np.median(pool["f_star_n"].to_numpy(dtype=float))))
 
 
-def _nearest_experiences(pool: pd.DataFrame, queries: pd.DataFrame, k: int) -> np.ndarray:
+def nearest_experiences(pool: pd.DataFrame, queries: pd.DataFrame, k: int) -> np.ndarray:
     """The (len(queries), min(k, len(pool))) positions in pool of each query's most similar experiences by the
     TF-IDF cosine similarity of name and description, most similar first (ties to the one that comes first)."""
-    pool_texts = [_object_text(row) for row in pool.itertuples(index=False)]
-    query_texts = [_object_text(row) for row in queries.itertuples(index=False)]
+    pool_texts = [object_text(row) for row in pool.itertuples(index=False)]
+    query_texts = [object_text(row) for row in queries.itertuples(index=False)]
     embedder = TfidfEmbedder(pool_texts)
     experiences = embedder.embed_sparse(pool_texts).T.tocsc()
     queries_embedded = embedder.embed_sparse(query_texts)
@@ -368,7 +371,7 @@ def _nearest_experiences(pool: pd.DataFrame, queries: pd.DataFrame, k: int) -> n
 
 def _nearest_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.random.Generator) -> np.ndarray:
     forces = pool["f_star_n"].to_numpy(dtype=float)
-    means: np.ndarray = forces[_nearest_experiences(pool, queries, k)].mean(axis=1)
+    means: np.ndarray = forces[nearest_experiences(pool, queries, k)].mean(axis=1)
     return means
 
 
@@ -444,7 +447,7 @@ def _mass_knn_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: n
     # An experience without a mass says nothing of its place against the law: it counts as on it.
     log_residual = np.zeros(len(pool))
     log_residual[known] = np.log(forces[known]) - np.log(law.force_n(pool_mass_g[known]))
-    nearest = _nearest_experiences(pool, queries, k)
+    nearest = nearest_experiences(pool, queries, k)
     predicted: np.ndarray = law.force_n(query_mass_g) * np.exp(log_residual[nearest].mean(axis=1))
     return predicted
 
@@ -459,7 +462,9 @@ BASELINES: dict[str, Baseline] = {
 }
 
 
-def _baseline(name: str) -> Baseline:
+def _baseline(name: str | Baseline) -> Baseline:
+    if callable(name):
+        return name
     try:
         return BASELINES[name]
     except KeyError:
@@ -467,9 +472,10 @@ def _baseline(name: str) -> Baseline:
                                  "(or all)") from None
 
 
-def cross_validate(pool_table: pd.DataFrame, baseline: str, folds: int = 5, k: int = 7,
+def cross_validate(pool_table: pd.DataFrame, baseline: str | Baseline, folds: int = 5, k: int = 7,
                    seed: int = 0) -> pd.DataFrame:
-    """Predict every measured object's force with a baseline under K-fold cross-validation.
+    """Predict every measured object's force with a baseline (a name of BASELINES, or any function of that
+    signature, such as Exp-Force's, forcepool.datasets.exp_force.exp_force_method) under K-fold cross-validation.
 
     Each object is predicted once, from the experiences of the other folds (the export's kfold_splits with folds
     and seed); k is the number of experiences exp-force-avg, random-exp and mass-knn draw on (fewer if the fold's
@@ -497,20 +503,24 @@ def cross_validate(pool_table: pd.DataFrame, baseline: str, folds: int = 5, k: i
 
 
 def evaluate_baselines(pool_table: pd.DataFrame, baselines: Sequence[str] | str = "all", folds: int = 5, k: int = 7,
-                       seed: int = 0, per_category: bool = False) -> pd.DataFrame:
+                       seed: int = 0, per_category: bool = False,
+                       methods: Mapping[str, Baseline] | None = None) -> pd.DataFrame:
     """Score baselines under K-fold cross-validation (see :func:`cross_validate`).
 
-    baselines is a name, a list of names, or "all". Returns the scores table (SCORE_COLUMNS), one row per method
-    over all objects (the paper's table), followed by per-category rows when per_category is set.
+    baselines is a name, a list of names, or "all" (an empty list: none). methods are further methods by name
+    (Exp-Force's), scored after the baselines with the same folds. Returns the scores table (SCORE_COLUMNS), one
+    row per method over all objects (the paper's table), followed by per-category rows when per_category is set.
     """
     import pandas as pd
 
-    names = list(BASELINES) if baselines == "all" else [baselines] if isinstance(baselines, str) else list(baselines)
+    names: list[str | Baseline] = list(BASELINES) if baselines == "all" else [baselines] if isinstance(
+        baselines, str) else list(baselines)
+    labels = [str(name) for name in names] + list(methods or {})
     rows: list[dict[str, object]] = []
     category_rows: list[dict[str, object]] = []
-    for name in names:
+    for label, name in zip(labels, [*names, *(methods or {}).values()], strict=True):
         predicted = cross_validate(pool_table, name, folds=folds, k=k, seed=seed)
-        method_rows = _scores_table(name, predicted, per_category=per_category)
+        method_rows = _scores_table(label, predicted, per_category=per_category)
         rows.append(method_rows[0])
         category_rows.extend(method_rows[1:])
     return pd.DataFrame(rows + category_rows, columns=SCORE_COLUMNS)

@@ -389,11 +389,14 @@ class GraspCheckRecord(PoolRecord):
 
 
 class DescriptionItem(PoolRecord):
-    """One description in a batch file: the object's id, the text, and the ISO 8601 UTC time it was added."""
+    """One description in a batch file: the object's id, the text, and the ISO 8601 UTC time it was added; for one
+    a vision-language model wrote, the model and the version of the prompt it was given."""
 
     object_id: str
     text: str
     time: str
+    model: str | None = None
+    prompt_version: str | None = None
 
 
 class DescriptionBatch(PoolRecord):

@@ -44,6 +44,8 @@ COMMANDS: dict[str, LazyCommand] = {
     "evaluate": LazyCommand("forcepool.collector.cli.analysis:evaluate_command", "Score grasp-force predictions "
                             "against the pool's F*: MAE, RMSE and the paper's Appropriate, Overestimate and "
                             "Insufficient shares."),
+    "predict": LazyCommand("forcepool.collector.cli.analysis:predict_command", "Predict an object's minimum grip "
+                           "force from one image with Exp-Force: retrieved experiences and a vision-language model."),
     "objects": LazyCommand("forcepool.collector.cli.objects:objects_app", "The object catalog."),
     "pool": LazyCommand("forcepool.collector.cli.pool:pool_app", "The experience pool."),
     "log": LazyCommand("forcepool.collector.cli.analysis:log_app", "The trial logs (MCAP, one per trial)."),

@@ -13,6 +13,14 @@ from rich.table import Table
 
 from forcepool.collector.cli.exit_codes import EXIT_OK, EXIT_POOL_ERROR
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
+from forcepool.collector.cli.vlm import (
+    ApiKeyOption,
+    BaseUrlOption,
+    MaxRetriesOption,
+    ModelOption,
+    PromptOption,
+    TimeoutOption,
+)
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.descriptions import describe, describe_from_csv, description_history
 from forcepool.datasets.export import FORMATS, export_pool
@@ -35,24 +43,89 @@ def _listing(ids: list[str], n: int = 8) -> str:
     return ", ".join(ids[:n]) + (f" and {len(ids) - n} more" if len(ids) > n else "")
 
 
+def _describe_auto(object_ids: list[str], pool: Path, model: Optional[str], base_url: Optional[str],
+                   api_key: Optional[str], timeout_s: float, max_retries: int, prompt: Optional[Path],
+                   json_output: bool) -> int:
+    """`pool describe --auto [ID...]`: the model describes each object from its pre-grasp image."""
+    from forcepool.collector.cli.vlm import endpoint, progress, prompt_file
+    from forcepool.datasets.exp_force import ExpForce, describe_pool_objects
+    from forcepool.datasets.pool_table import load_pool_table
+
+    predictor = ExpForce.for_pool(pool, endpoint(model, base_url, api_key, timeout_s, max_retries),
+                                  prompt_file(prompt))
+    table = load_pool_table(pool)
+    total = len(object_ids) if object_ids else int(table["image_path"].notna().sum())
+    with progress(total, "describing") as advance:
+        entries = describe_pool_objects(pool, predictor, object_ids, on_done=advance)
+    if json_output:
+        _print_json({"model": predictor.endpoint.model, "prompt_version": predictor.prompt.version,
+                     "cached": predictor.cache.hits, "asked": predictor.cache.misses, "described": [
+                         {"id": e.object_id, "description": e.text, "time": e.time} for e in entries]})
+        return EXIT_OK
+    for e in entries:
+        out_console.print(f"{e.object_id}: {e.text}", markup=False, highlight=False)
+    out_console.print(f"described {len(entries)} object(s) with {predictor.endpoint.model} (prompt "
+                      f"{predictor.prompt.version}; {predictor.cache.misses} asked, {predictor.cache.hits} from the "
+                      "cache)", markup=False, highlight=False)
+    return EXIT_OK
+
+
+def _show_history(object_id: str, pool: Path, json_output: bool) -> int:
+    if not Pool(pool).root.exists() or object_id not in Pool(pool).object_ids():
+        raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
+    history = description_history(pool, object_id)
+    if json_output:
+        _print_json({"id": object_id, "history": [
+            {"description": e.text, "time": e.time, "origin": e.origin, "model": e.model,
+             "prompt_version": e.prompt_version} for e in history]})
+    elif not history:
+        out_console.print(f"{object_id}: no description given yet (the catalog's is shown); add one with "
+                          "--text", markup=False, highlight=False)
+    else:
+        table = Table(title=f"descriptions of {object_id}, oldest first (the last is shown)")
+        by_model = any(e.model is not None for e in history)  # the model and prompt of a VLM's description
+        for column in ("time (UTC)", "description", "origin", *(("model", "prompt") if by_model else ())):
+            table.add_column(column)
+        for e in history:
+            table.add_row(e.time, e.text, e.origin, *((e.model or "", e.prompt_version or "") if by_model else ()))
+        out_console.print(table)
+    return EXIT_OK
+
+
 @exits_cleanly
 def describe_command(
-    object_id: Optional[str] = typer.Argument(None, help="The object's id in the pool (omit with --from-csv)."),
+    object_ids: Optional[list[str]] = typer.Argument(
+        None, help="The object's id in the pool (omit with --from-csv; with --auto, none means every object)."),
     text: Optional[str] = typer.Option(None, "--text", help="The new description (one or two sentences)."),
     from_csv: Optional[Path] = typer.Option(
         None, "--from-csv", help="A CSV file with columns id,description: describe many objects at once "
         "(all or nothing).",
     ),
+    auto: bool = typer.Option(False, "--auto", help="Ask a vision-language model to describe each object from its "
+                              "pre-grasp image (see the --model and endpoint options)."),
+    model: Optional[str] = ModelOption,
+    base_url: Optional[str] = BaseUrlOption,
+    api_key: Optional[str] = ApiKeyOption,
+    timeout_s: float = TimeoutOption,
+    max_retries: int = MaxRetriesOption,
+    prompt: Optional[Path] = PromptOption,
     pool: Path = _PoolOption,
     json_output: bool = _JsonOption,
 ) -> int:
-    """Give an object in the pool a new description, or many from a CSV file; without either, show the history.
+    """Give an object in the pool a new description, or many from a CSV file, or have a vision-language model
+    write them (--auto); without any of these, show the history.
 
     Descriptions are kept with their history: a new one never replaces an old one on disk, it becomes the latest,
-    which is what `collect pool list --json`, `collect export` and load_pool_table show.
+    which is what `collect pool list --json`, `collect export` and load_pool_table show. A model's description
+    records the model, the prompt version and the time; its answers are cached in the pool, so a rerun is free.
     """
+    ids = list(object_ids or [])
+    if sum((from_csv is not None, text is not None, auto)) > 1:
+        raise ConfigurationError("give one of ID --text TEXT, --from-csv FILE or --auto, not several")
+    if auto:
+        return _describe_auto(ids, pool, model, base_url, api_key, timeout_s, max_retries, prompt, json_output)
     if from_csv is not None:
-        if object_id is not None or text is not None:
+        if ids:
             raise ConfigurationError("give either ID --text TEXT or --from-csv FILE, not both")
         entries = describe_from_csv(pool, from_csv)
         if json_output:
@@ -62,26 +135,14 @@ def describe_command(
             out_console.print(f"described {len(entries)} object(s) from {from_csv}: "
                               f"{_listing([e.object_id for e in entries])}", markup=False, highlight=False)
         return EXIT_OK
-    if object_id is None:
-        raise ConfigurationError("give an object id (collect pool describe ID --text TEXT) or --from-csv FILE")
+    if not ids:
+        raise ConfigurationError("give an object id (collect pool describe ID --text TEXT), --from-csv FILE or "
+                                 "--auto")
+    if len(ids) > 1:
+        raise ConfigurationError(f"give one object id with --text or for its history, got {len(ids)}")
+    object_id = ids[0]
     if text is None:
-        if not Pool(pool).root.exists() or object_id not in Pool(pool).object_ids():
-            raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
-        history = description_history(pool, object_id)
-        if json_output:
-            _print_json({"id": object_id, "history": [
-                {"description": e.text, "time": e.time, "origin": e.origin} for e in history]})
-        elif not history:
-            out_console.print(f"{object_id}: no description given yet (the catalog's is shown); add one with "
-                              "--text", markup=False, highlight=False)
-        else:
-            table = Table(title=f"descriptions of {object_id}, oldest first (the last is shown)")
-            for column in ("time (UTC)", "description", "origin"):
-                table.add_column(column)
-            for e in history:
-                table.add_row(e.time, e.text, e.origin)
-            out_console.print(table)
-        return EXIT_OK
+        return _show_history(object_id, pool, json_output)
     entry = describe(pool, object_id, text)
     if json_output:
         _print_json({"id": entry.object_id, "description": entry.text, "time": entry.time,

@@ -26,6 +26,7 @@ def test_wheel_puts_only_forcepool_into_site_packages(tmp_path: Path) -> None:
                for part in PARTS for path in (ROOT / part).rglob("*.py")}
     assert sources <= set(names), sorted(sources - set(names))
     assert "forcepool/datasets/objects.toml" in names
+    assert "forcepool/datasets/prompt_files/exp_force.toml" in names
     assert not any(name.startswith("forcepool/tests") for name in names)
 
 
