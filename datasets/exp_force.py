@@ -1,9 +1,9 @@
 """Exp-Force against a pool: describe objects with a vision-language model, retrieve the experiences most like a
 query, and ask the model for the query's minimum grip force with those experiences as in-context examples.
 
-- :func:`describe_pool_objects`: the descriptor step for objects already in the pool (``collect pool describe
-  --auto``); each description is added to the pool's description history with the model, the prompt version and
-  the time.
+- :func:`objects_to_describe` and :func:`describe_pool_objects`: the descriptor step for objects already in the
+  pool (``collect pool describe --auto``); each description is added to the pool's description history with the
+  model, the prompt version and the time.
 - :func:`predict_force`: one query (an image, an optional name and mass) against the pool (``collect predict``).
 - :func:`exp_force_method`: the same predictor as a cross-validation method (``collect evaluate --method
   exp-force``), scored with the baselines' folds and metrics.
@@ -32,7 +32,8 @@ if TYPE_CHECKING:
     import openai
     import pandas as pd
 
-__all__ = ["ExpForce", "Prediction", "describe_pool_objects", "exp_force_method", "predict_force"]
+__all__ = ["ExpForce", "Prediction", "describe_pool_objects", "exp_force_method", "objects_to_describe",
+           "predict_force"]
 
 
 @dataclass
@@ -57,7 +58,7 @@ class ExpForce:
         """The model's (cached) answer; one client for every request."""
         if self._client is None:
             self._client = self.endpoint.client()
-        return self.endpoint.chat(messages, self.cache, client=self._client)
+        return self.endpoint.chat(messages, self.cache, prompt_version=self.prompt.version, client=self._client)
 
     def describe(self, image: Path) -> str:
         """The grasp-relevant description of the object in image."""
@@ -82,8 +83,11 @@ class ExpForce:
 
 
 def _experience(row: Any) -> Experience:
+    """A pool table row as an experience (its mass the rig's measured one where the table has it)."""
     image = getattr(row, "image_path", None)
-    mass_g = getattr(row, "mass_g", None)
+    measured_g = getattr(row, "mass_g_measured", None)
+    usable = isinstance(measured_g, float | int) and math.isfinite(measured_g) and measured_g > 0
+    mass_g = measured_g if usable else getattr(row, "mass_g", None)
     return Experience(object_id=str(row.id), name=str(row.name or row.id),
                       mass_g=None if mass_g is None or not math.isfinite(float(mass_g)) else float(mass_g),
                       description=str(row.description or ""), image=Path(image) if isinstance(image, str) else None,
@@ -91,12 +95,9 @@ def _experience(row: Any) -> Experience:
 
 
 # -- the descriptor step ------------------------------------------------------------------------------------------
-def describe_pool_objects(pool_root: Path, predictor: ExpForce, object_ids: Sequence[str] = (),
-                          on_done: Callable[[str], None] | None = None) -> list[DescriptionEntry]:
-    """Describe objects of the pool from their pre-grasp images with the model, and add the descriptions to the
-    history in one batch (origin ``vlm``, with the model and the prompt version). No ids: every measured object
-    that has an image. An id that is not measured, or has no image, is a ConfigurationError before any request.
-    on_done is called with each object's id once it is described (a progress bar)."""
+def objects_to_describe(pool_root: Path, object_ids: Sequence[str] = ()) -> list[tuple[str, Path]]:
+    """The (id, pre-grasp image) of each object to describe: the ids given (each must be measured and have an
+    image, else a ConfigurationError), or every measured object that has an image."""
     from forcepool.datasets.pool_table import load_pool_table
 
     table = load_pool_table(Path(pool_root)).set_index("id", drop=False)
@@ -113,11 +114,19 @@ def describe_pool_objects(pool_root: Path, predictor: ExpForce, object_ids: Sequ
         chosen = table[table["image_path"].notna()]
         if chosen.empty:
             raise ConfigurationError(f"no measured object with a pre-grasp image in {pool_root} to describe")
+    return [(str(i), Path(image)) for i, image in zip(chosen["id"], chosen["image_path"], strict=True)]
+
+
+def describe_pool_objects(pool_root: Path, predictor: ExpForce, objects: Sequence[tuple[str, Path]],
+                          on_done: Callable[[str], None] | None = None) -> list[DescriptionEntry]:
+    """Describe objects of the pool (from :func:`objects_to_describe`) from their pre-grasp images with the model,
+    and add the descriptions to the history in one batch (origin ``vlm``, with the model and the prompt version),
+    once every object is described. on_done is called with each object's id once it is (a progress bar)."""
     items: list[tuple[str, str]] = []
-    for object_id, image in zip(chosen["id"], chosen["image_path"], strict=True):
-        items.append((str(object_id), predictor.describe(Path(image))))
+    for object_id, image in objects:
+        items.append((object_id, predictor.describe(image)))
         if on_done is not None:
-            on_done(str(object_id))
+            on_done(object_id)
     return add_descriptions(pool_root, items, origin="vlm", model=predictor.endpoint.model,
                             prompt_version=predictor.prompt.version)
 

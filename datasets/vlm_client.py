@@ -61,8 +61,8 @@ def image_part(path: Path) -> dict[str, Any]:
 class AnswerCache:
     """Model answers on disk under the pool (``<pool>/.vlm-cache/<key>.json``), written atomically.
 
-    The key is the SHA-256 of the whole request (kind, model, messages with their images inlined, options), so a
-    changed prompt, model or image is a new request, and the same one is answered from disk.
+    The key is the SHA-256 of the whole request (kind, model, prompt version, messages with their images inlined,
+    options), so a changed prompt, model or image is a new request, and the same one is answered from disk.
     """
 
     def __init__(self, directory: Path | None) -> None:
@@ -158,10 +158,12 @@ class VlmEndpoint:
             return DeviceError(f"the model endpoint {where} answered {exc.status_code}: {exc.message}")
         return DeviceError(f"the model endpoint {where} failed: {exc}")
 
-    def chat(self, messages: list[dict[str, Any]], cache: AnswerCache, *, max_tokens: int = 512,
-             client: openai.OpenAI | None = None) -> str:
-        """The model's answer to a chat (temperature 0), from the cache when this exact request was asked before."""
-        request = {"kind": "chat", "model": self.model, "messages": messages, "max_tokens": max_tokens}
+    def chat(self, messages: list[dict[str, Any]], cache: AnswerCache, *, prompt_version: str | None = None,
+             max_tokens: int = 512, client: openai.OpenAI | None = None) -> str:
+        """The model's answer to a chat (temperature 0), from the cache when this exact request was asked before
+        with the same prompt version (a new version is asked afresh even where its text is unchanged)."""
+        request = {"kind": "chat", "model": self.model, "prompt_version": prompt_version, "messages": messages,
+                   "max_tokens": max_tokens}
         key = cache.key(request)
         answer = cache.get(key)
         if isinstance(answer, str):
@@ -176,7 +178,7 @@ class VlmEndpoint:
         text = response.choices[0].message.content if response.choices else None
         if not text or not text.strip():
             raise DeviceError(f"the model {self.model!r} at {self.where()} gave an empty answer")
-        cache.put(key, text, {"kind": "chat", "model": self.model})
+        cache.put(key, text, {"kind": "chat", "model": self.model, "prompt_version": prompt_version})
         return text
 
     def embed(self, texts: Sequence[str], cache: AnswerCache, *, client: openai.OpenAI | None = None) -> np.ndarray:

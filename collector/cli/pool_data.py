@@ -48,15 +48,13 @@ def _describe_auto(object_ids: list[str], pool: Path, model: Optional[str], base
                    json_output: bool) -> int:
     """`pool describe --auto [ID...]`: the model describes each object from its pre-grasp image."""
     from forcepool.collector.cli.vlm import endpoint, progress, prompt_file
-    from forcepool.datasets.exp_force import ExpForce, describe_pool_objects
-    from forcepool.datasets.pool_table import load_pool_table
+    from forcepool.datasets.exp_force import ExpForce, describe_pool_objects, objects_to_describe
 
     predictor = ExpForce.for_pool(pool, endpoint(model, base_url, api_key, timeout_s, max_retries),
                                   prompt_file(prompt))
-    table = load_pool_table(pool)
-    total = len(object_ids) if object_ids else int(table["image_path"].notna().sum())
-    with progress(total, "describing") as advance:
-        entries = describe_pool_objects(pool, predictor, object_ids, on_done=advance)
+    objects = objects_to_describe(pool, object_ids)
+    with progress(len(objects), "describing") as advance:
+        entries = describe_pool_objects(pool, predictor, objects, on_done=advance)
     if json_output:
         _print_json({"model": predictor.endpoint.model, "prompt_version": predictor.prompt.version,
                      "cached": predictor.cache.hits, "asked": predictor.cache.misses, "described": [

@@ -16,6 +16,7 @@ from typer.testing import CliRunner
 from forcepool.collector.cli import app
 from forcepool.datasets.import_pool import import_expforce_csv
 from forcepool.datasets.pool_table import load_pool_table
+from forcepool.datasets.vlm_prompts import BUILTIN_PROMPT
 
 runner = CliRunner()
 
@@ -58,6 +59,14 @@ def test_describe_auto_describes_every_object_from_its_image_once(pool: Path, fa
     assert [d["id"] for d in data["described"]] == ["lemon", "banana"]
     assert (data["asked"], data["cached"]) == (0, 2)  # a rerun costs nothing
     assert fake_vlm.count("/v1/chat/completions") == 129
+
+    mine = pool.parent / "mine.toml"  # the user's own prompt: a new version is asked afresh, and recorded
+    mine.write_text(BUILTIN_PROMPT.read_text(encoding="utf-8").replace('"exp-force-1"', '"lab-2"'), encoding="utf-8")
+    edited = collect("pool", "describe", "--auto", "lemon", "--prompt", str(mine), "--json", *model)
+    assert edited.exit_code == 0, edited.output
+    assert (json.loads(edited.stdout)["asked"], json.loads(edited.stdout)["prompt_version"]) == (1, "lab-2")
+    history = json.loads(collect("pool", "describe", "lemon", "--json", "--pool", str(pool)).stdout)["history"]
+    assert [h["prompt_version"] for h in history] == ["exp-force-1", "exp-force-1", "lab-2"]
 
 
 def test_describe_auto_errors(pool: Path, fake_vlm: Any, dead_url: str) -> None:
