@@ -17,6 +17,7 @@ import base64
 import hashlib
 import json
 import os
+import re
 import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,8 +37,11 @@ __all__ = ["AnswerCache", "CACHE_DIR", "VlmEndpoint", "image_part", "text_part"]
 CACHE_DIR = ".vlm-cache"
 _INSTALL_HINT = "pip install 'forcepool[vlm]'"
 _IMAGE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp"}
-#: Words a server's refusal uses when the model cannot read images (OpenAI, vLLM, Ollama, llama.cpp).
-_NO_IMAGE_WORDS = ("image", "vision", "multimodal", "multi-modal")
+#: How a server refuses images to a model that cannot read them: OpenAI ("image_url is only supported by certain
+#: models"), vLLM ("... is not a multimodal model", "At most 0 image(s) may be provided"), Ollama and llama.cpp
+#: ("does not support images", "image input is not supported").
+_NO_IMAGE = re.compile(r"image\w*\W.*(?:only supported|not supported)|not a multi-?modal|at most 0 image"
+                       r"|(?:not|n't) support\w* (?:image|vision)", re.I | re.S)
 
 
 def text_part(text: str) -> dict[str, Any]:
@@ -151,7 +155,7 @@ class VlmEndpoint:
                                       hint="set --api-key or OPENAI_API_KEY")
         if isinstance(exc, openai.NotFoundError):
             return ConfigurationError(f"the model endpoint {where} has no model {self.model!r}: {exc.message}")
-        if isinstance(exc, openai.BadRequestError) and any(w in exc.message.lower() for w in _NO_IMAGE_WORDS):
+        if isinstance(exc, openai.BadRequestError) and _NO_IMAGE.search(exc.message):
             return ConfigurationError(f"the model {self.model!r} at {where} does not take image input: "
                                       f"{exc.message}", hint="choose a vision-language model (--model)")
         if isinstance(exc, openai.APIStatusError):

@@ -10,7 +10,8 @@ Answers:
 
 Error modes, chosen by the request: the API key ``refused`` gets 401; the model ``text-only`` gets the 400 a
 server gives a model without image input when a chat holds an image; the model ``missing`` gets 404; the model
-``flaky`` gets 503 on the first try of every request (the client retries).
+``flaky`` gets 503 on the first try of every request (the client retries); the model ``slow`` answers after
+SLOW_S seconds.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import re
 import socket
 import struct
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -31,6 +33,7 @@ import pytest
 
 _FORCE = re.compile(r"Measured F\* = (\d+(?:\.\d+)?) N")
 EMBEDDING_DIM = 32
+SLOW_S = 2.0
 
 
 def description_of(image_bytes: bytes) -> str:
@@ -112,6 +115,8 @@ class _Handler(BaseHTTPRequestHandler):
             return self._error(401, "Incorrect API key provided: refused.", "invalid_api_key")
         if model == "missing":
             return self._error(404, "The model `missing` does not exist.", "model_not_found")
+        if model == "slow":
+            time.sleep(SLOW_S)
         digest = hashlib.sha256(raw).hexdigest()
         if model == "flaky" and digest not in fake.seen:
             fake.seen.add(digest)

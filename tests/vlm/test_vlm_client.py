@@ -129,6 +129,28 @@ def test_each_failure_is_one_clear_error(fake_vlm: Any, tmp_path: Path, model: s
     assert not (tmp_path / "c").exists()  # a failure is not cached
 
 
+def test_a_server_slower_than_the_timeout_is_a_device_error(fake_vlm: Any, tmp_path: Path) -> None:
+    endpoint = VlmEndpoint(model="slow", base_url=fake_vlm.url, max_retries=0, timeout_s=0.3)
+    with pytest.raises(DeviceError, match=r"did not answer within 0.3 s \(0 retries\)") as info:
+        endpoint.chat(load_prompt().describe_messages(image(tmp_path / "e.png", 5)), AnswerCache(None))
+    assert "--timeout-s" in (info.value.hint or "")
+
+
+@pytest.mark.parametrize(("message", "no_image"), [
+    ("Invalid content type. image_url is only supported by certain models.", True),  # OpenAI
+    ("Qwen/Qwen2.5-7B-Instruct is not a multimodal model", True),  # vLLM
+    ("At most 0 image(s) may be provided in one request.", True),  # vLLM
+    ("image input is not supported - hint: you may need to provide the mmproj", True),  # llama.cpp
+    ("the model does not support images", True),
+    ("the image is too large: 30 MB", False),
+    ("max_tokens must be at least 1", False),
+])
+def test_which_refusals_mean_no_image_input(message: str, no_image: bool) -> None:
+    from forcepool.datasets.vlm_client import _NO_IMAGE
+
+    assert bool(_NO_IMAGE.search(message)) is no_image
+
+
 def test_no_endpoint_is_a_device_error_with_a_hint(dead_url: str, tmp_path: Path) -> None:
     endpoint = VlmEndpoint(model="vlm", base_url=dead_url, max_retries=0, timeout_s=5)
     with pytest.raises(DeviceError, match=f"no model endpoint at {dead_url}") as info:
