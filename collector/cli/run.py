@@ -25,8 +25,12 @@ from forcepool.collector.catalog_display import CatalogProgress, catalog_summary
 from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_INTERRUPTED, EXIT_NEEDS_TELEOP, EXIT_OK
 from forcepool.collector.cli.options import (
     CatalogOption,
+    LiveHostOption,
+    LiveOption,
+    LivePortOption,
     PoolOption,
     RigOption,
+    live_address,
     lookup_object,
     print_json,
     protocol_params,
@@ -34,12 +38,14 @@ from forcepool.collector.cli.options import (
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.cli.teleop import offer_teleop
 from forcepool.collector.display import CampaignDisplay, summary_table
+from forcepool.collector.log_worker import LogWorker
 from forcepool.collector.new_object import NewObject, check_rig_can_measure, new_object
+from forcepool.collector.params import ProtocolParams
 from forcepool.datasets.catalog import CatalogObject, load_catalog, load_catalog_files
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
 from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N
-from forcepool.drivers.rig_file import open_rig_spec, resolve_rig_spec
+from forcepool.drivers.rig_file import RigSpec, open_rig_spec, resolve_rig_spec
 from forcepool.protocols.errors import ConfigurationError
 
 _err = err_console
@@ -72,6 +78,12 @@ def _objects_to_measure(catalog: Optional[list[Path]], object_ids: list[str], me
     return [lookup_object(catalog, object_id) for object_id in dict.fromkeys(object_ids)]
 
 
+_NameOption = typer.Option(
+    None, "--name", help="Measure one --object that is in no catalog, known by this name: on a hardware rig "
+    "(--rig FILE) the gripper finds its width and the arm weighs it. A simulated rig needs a catalog entry.",
+)
+
+
 @exits_cleanly
 def run(
     object_ids: Optional[list[str]] = typer.Option(
@@ -80,10 +92,7 @@ def run(
     ),
     measure_all: bool = typer.Option(False, "--all", help="Measure every object of the --catalog files, or of the "
                                      "built-in catalog when none is given."),
-    name: Optional[str] = typer.Option(
-        None, "--name", help="Measure one --object that is in no catalog, known by this name: on a hardware rig "
-        "(--rig FILE) the gripper finds its width and the arm weighs it. A simulated rig needs a catalog entry.",
-    ),
+    name: Optional[str] = _NameOption,
     jobs: Optional[int] = typer.Option(
         None, "--jobs", min=1, help="How many objects to measure at once, each in a job process of its own "
         "(default: the number of cores; a rig of real devices measures one at a time).",
@@ -122,6 +131,9 @@ def run(
         False, "--json", help="Print JSON on stdout and nothing else there: one object for one --object, an array "
         "of them for several objects or --all.",
     ),
+    live: bool = LiveOption,
+    live_host: str = LiveHostOption,
+    live_port: int = LivePortOption,
 ) -> int:
     """Measure the minimum grasp force F* of one object, several, or a whole catalog, and add the sessions to the
     pool.
@@ -141,18 +153,28 @@ def run(
     """
     new = None if name is None else _new_object(name, list(object_ids or []), measure_all, catalog)
     objects = [] if new is not None else _objects_to_measure(catalog, list(object_ids or []), measure_all)
-    rig_spec = resolve_rig_spec(rig)
-    params = protocol_params(protocol, rig_spec, force_limit_n)
-    if trials is not None:
-        params = params.with_overrides(trials=trials)
-    if verify is not None:
-        params = params.with_overrides(verify=verify)
-    setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed)
+    params = _params(protocol, resolve_rig_spec(rig), force_limit_n, trials, verify)
+    setup = CatalogRunSetup(rig=rig, params=params, pool_root=pool, seed=seed,
+                            live=live_address(live, live_host, live_port))
+    if setup.live is not None and (executor is Executor.RAY or (jobs or 1) > 1):
+        raise ConfigurationError("--live shows one object at a time: measure with --jobs 1 on the local executor")
     if new is not None:
         return _run_one(setup, new, catalog, protocol, False, json_output)
     if measure_all or len(objects) > 1:
         return _run_many(setup, objects, jobs, _JobOptions(executor, ray_address, skip_measured), json_output)
     return _run_one(setup, objects[0], catalog, protocol, skip_measured, json_output)
+
+
+def _params(protocol: Optional[Path], rig_spec: RigSpec, force_limit_n: Optional[float], trials: Optional[int],
+            verify: Optional[bool]) -> ProtocolParams:
+    """The run's protocol: the protocol file's (or the defaults) under the rig's force limit, with --trials and
+    --verify over it."""
+    params = protocol_params(protocol, rig_spec, force_limit_n)
+    if trials is not None:
+        params = params.with_overrides(trials=trials)
+    if verify is not None:
+        params = params.with_overrides(verify=verify)
+    return params
 
 
 def _new_object(name: str, object_ids: list[str], measure_all: bool, catalog: Optional[list[Path]]) -> NewObject:
@@ -174,11 +196,14 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject | NewObject, catalog: Op
         else:
             _err.print(f"{obj.id}: skipped, already measured with this protocol (session {done_in})", markup=False)
         return EXIT_OK
-    with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig:
+    with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig, \
+            LogWorker(setup.live) as log_worker:
         check_rig_can_measure(the_rig, obj)
+        if log_worker.live_url is not None:
+            _announce_live_view(log_worker.live_url)
         if json_output:
             try:
-                result = run_campaign(the_rig, obj, params, experience_pool, seed=seed)
+                result = run_campaign(the_rig, obj, params, experience_pool, seed=seed, log_worker=log_worker)
             except CampaignInterrupted as interrupted:  # stdout still gets the JSON of what was recorded
                 print_json(campaign_json(interrupted.result))
                 raise
@@ -189,7 +214,7 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject | NewObject, catalog: Op
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,
                     on_step=display.step, on_trial_start=display.trial_started, on_trial_end=display.trial_ended,
-                    on_verification_lift=display.lift_started,
+                    on_verification_lift=display.lift_started, log_worker=log_worker,
                 )
     if json_output:
         print_json(campaign_json(result))
@@ -222,14 +247,18 @@ def _measure(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optiona
 
         return measure_with_ray(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
                                 address=options.ray_address, on_outcome=on_outcome)
-    jobs = min(jobs if jobs is not None else _default_jobs(setup.rig), len(objects))
+    jobs = min(jobs if jobs is not None else 1 if setup.live else _default_jobs(setup.rig), len(objects))
     check_parallel_rig(setup.rig, jobs)
     if jobs > 1:
         from forcepool.collector.campaign_jobs import measure_in_jobs
 
         return measure_in_jobs(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
                                on_outcome=on_outcome)
-    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome)
+    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome, on_live_url=_announce_live_view)
+
+
+def _announce_live_view(url: str) -> None:
+    _err.print(f"live view: {url} (in Foxglove: Open connection, Foxglove WebSocket)", markup=False, highlight=False)
 
 
 def _run_many(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], options: _JobOptions,
