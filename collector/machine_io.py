@@ -81,7 +81,8 @@ Command = Union[SetGap, MoveArm, StopArm, ZeroTactile, CaptureImage, SampleArmFo
 
 @dataclass(frozen=True)
 class Event:
-    """Something worth logging: kind is transition, slip, tighten, contact, start_force or outcome."""
+    """Something worth logging: kind is transition, slip, tighten, contact, start_force or outcome (the runner logs
+    arm_force itself, for each SampleArmForce reading)."""
 
     t_s: float
     kind: str
