@@ -7,11 +7,15 @@ or name (case, spacing and a trailing note in parentheses aside); otherwise the 
 the category is :data:`UNKNOWN_CATEGORY`, which the pool table, the export and the evaluation accept like any other.
 
 Rows are checked before anything is written. A bad row (a missing column, a mass that is not a positive number, a
-force that is negative, zero, or not a multiple of :data:`FORCE_STEP_N`, an image that is not there, an Object
-given twice) is reported with its line; nothing is imported unless every row is good, or ``skip_bad`` is set,
+force that is negative, zero, or not a multiple of :data:`FORCE_STEP_N`, an Image that is not an image file name,
+an Object given twice) is reported with its line; nothing is imported unless every row is good, or ``skip_bad`` is set,
 which imports the good rows and reports the bad ones. The rows' sessions are committed together as one batch (see
 :class:`forcepool.datasets.pool.SessionBatch`): a killed import shows all of its rows or none. A row already
 imported from the same file (same content, same line) is not imported twice, so running an import again is safe.
+
+The images are optional: a published table is often shared without its image files. A row whose image file is not
+there imports without an image (listed in the summary's ``missing_image``), like a row that names none; the
+image-based exports then list the object as not exported.
 """
 
 from __future__ import annotations
@@ -69,8 +73,9 @@ class ImportRow:
         category: the catalog's category, or :data:`UNKNOWN_CATEGORY`.
         mass_g: the published mass in grams.
         f_star_n: the published gripping force F* in newtons.
-        image: the image file to copy, or None when the row names none.
+        image: the image file to copy, or None when the row names none or the file is not there.
         catalog_match: "id" or "name" when the catalog knows the object, else None.
+        missing_image: the image file the row names when it is not there (the row imports without it), else None.
     """
 
     line: int
@@ -81,6 +86,7 @@ class ImportRow:
     f_star_n: float
     image: Path | None
     catalog_match: str | None
+    missing_image: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -103,7 +109,8 @@ class ImportSummary:
         imported: (object_id, session_dir) of each session written, in file order.
         skipped: the bad rows left out (only with skip_bad).
         already_imported: (line, object_id) of rows imported from this same file before, not imported again.
-        without_image: ids imported without an image.
+        without_image: ids imported without an image (none named, or the named file not there).
+        missing_image: (object_id, image path) of rows whose named image file is not there, imported without it.
         unknown_category: ids the catalog does not know (category "unknown").
     """
 
@@ -112,6 +119,7 @@ class ImportSummary:
     skipped: list[BadRow] = field(default_factory=list)
     already_imported: list[tuple[int, str]] = field(default_factory=list)
     without_image: list[str] = field(default_factory=list)
+    missing_image: list[tuple[str, Path]] = field(default_factory=list)
     unknown_category: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -121,7 +129,9 @@ class ImportSummary:
             "imported": [{"id": oid, "session": str(d)} for oid, d in self.imported],
             "skipped": [{"line": b.line, "reason": b.reason} for b in self.skipped],
             "already_imported": [{"line": line, "id": oid} for line, oid in self.already_imported],
-            "without_image": self.without_image, "unknown_category": self.unknown_category,
+            "without_image": self.without_image,
+            "missing_image": [{"id": oid, "image": str(path)} for oid, path in self.missing_image],
+            "unknown_category": self.unknown_category,
         }
 
 
@@ -153,6 +163,17 @@ def _number(text: str, column: str, unit: str) -> float:
     return value
 
 
+def _image(image_text: str, images_dir: Path) -> Path | None:
+    """The image file a row names (relative to images_dir), or None when it names none; a name that is not an
+    image file's is a bad row, a file that is not there is not (the images are optional)."""
+    if not image_text:
+        return None
+    image = Path(image_text) if Path(image_text).is_absolute() else images_dir / image_text
+    if image.suffix.lower() not in _IMAGE_SUFFIXES:
+        raise ValueError(f"image {image} is not an image file ({', '.join(_IMAGE_SUFFIXES)})")
+    return image
+
+
 def _check_row(values: dict[str, str], images_dir: Path, catalog: Catalog,
                by_name: dict[str, str]) -> tuple[str, str, str, float, float, Path | None, str | None]:
     name = values["Object"].strip()
@@ -171,14 +192,7 @@ def _check_row(values: dict[str, str], images_dir: Path, catalog: Catalog,
     steps = force_n / FORCE_STEP_N
     if abs(steps - round(steps)) > 1e-6:
         raise ValueError(f"Gripping Force {force_n:g} N is not a multiple of {FORCE_STEP_N:g} N")
-    image_text = values["Image"].strip()
-    image: Path | None = None
-    if image_text:
-        image = Path(image_text) if Path(image_text).is_absolute() else images_dir / image_text
-        if not image.is_file():
-            raise ValueError(f"image {image} does not exist")
-        if image.suffix.lower() not in _IMAGE_SUFFIXES:
-            raise ValueError(f"image {image} is not an image file ({', '.join(_IMAGE_SUFFIXES)})")
+    image = _image(values["Image"].strip(), images_dir)
     match: str | None = None
     if name in catalog:
         object_id, match = name, "id"
@@ -232,7 +246,9 @@ def parse_expforce_csv(
             bad.append(BadRow(start, f"object {object_id!r} is already on line {seen[object_id]}"))
             continue
         seen[object_id] = start
-        good.append(ImportRow(start, object_id, name, category, mass_g, force_n, image, match))
+        missing = image if image is not None and not image.is_file() else None
+        good.append(ImportRow(start, object_id, name, category, mass_g, force_n, None if missing else image, match,
+                              missing))
     return good, bad
 
 
@@ -274,13 +290,19 @@ def _record(row: ImportRow, builder: SessionBuilder, catalog: Catalog, now: str,
         image = target.relative_to(builder.root).as_posix()
     where = f"{csv_path}:{row.line}"
     origin = ImportOrigin.of(where, format="expforce-csv", file=str(csv_path.absolute()), sha256=sha256, line=row.line,
-                          object=row.object_name, image=None if row.image is None else str(row.image),
+                          object=row.object_name, image=_named_image(row),
                           catalog_match=row.catalog_match)
     return Session.of(
         where, object=_snapshot(row, catalog), protocol=dict(IMPORTED_PROTOCOL), rig={"name": "unknown"}, seed=0,
         started_at=now, ended_at=now, source=IMPORTED_SOURCE, status=SessionStatus.MEASURED, f_star_n=row.f_star_n,
         failure_reason=None, trials=[], image=image, imported_from=origin,
     )
+
+
+def _named_image(row: ImportRow) -> str | None:
+    """The image file the row named, copied or not."""
+    named = row.image if row.image is not None else row.missing_image
+    return None if named is None else str(named)
 
 
 def _reasons(bad: list[BadRow]) -> str:
@@ -341,6 +363,8 @@ def import_expforce_csv(
             summary.imported.append((row.object_id, session_dir))
             if row.image is None:
                 summary.without_image.append(row.object_id)
+            if row.missing_image is not None:
+                summary.missing_image.append((row.object_id, row.missing_image))
             if row.catalog_match is None:
                 summary.unknown_category.append(row.object_id)
     return summary

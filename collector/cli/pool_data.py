@@ -240,6 +240,10 @@ def import_command(
     if summary.without_image:
         err_console.print(f"{len(summary.without_image)} object(s) without an image: "
                           f"{_listing(summary.without_image)}", markup=False, highlight=False)
+    if summary.missing_image:
+        folder = summary.missing_image[0][1].parent
+        err_console.print(f"{len(summary.missing_image)} image file(s) not found in {folder} (--images says where "
+                          "they are); the imagefolder export leaves those objects out", markup=False, highlight=False)
     return EXIT_OK
 
 

@@ -68,7 +68,7 @@ def test_rows_become_imported_sessions(published: Path, tmp_path: Path) -> None:
     (HEADER + "straw,straw.png,1,0.25\nspoon,,35,1e300\n", 3, "Gripping Force must be at most 200 N"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,1e300,0.5\n", 3, "Mass must be > 0 g and at most 100000 g"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,35,1.1\n", 3, r"Gripping Force 1\.1 N is not a multiple of 0\.25 N"),
-    (HEADER + "straw,straw.png,1,0.25\nspoon,spoon.png,35,1.0\n", 3, r"image .*spoon\.png does not exist"),
+    (HEADER + "straw,straw.png,1,0.25\nspoon,spoon.txt,35,1.0\n", 3, r"image .*spoon\.txt is not an image file"),
     (HEADER + "straw,straw.png,1,0.25\n\nStraw,,1,0.5\n", 4, "object 'straw' is already on line 2"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,0,1.0\n", 3, "Mass must be > 0 g"),
     (HEADER + "straw,straw.png,1,0.25\nspoon,,35,nan\n", 3, "Gripping Force must be finite"),
@@ -112,12 +112,33 @@ def test_images_can_live_elsewhere(published: Path, tmp_path: Path) -> None:
     elsewhere = tmp_path / "csv"
     elsewhere.mkdir()
     (elsewhere / "pool.csv").write_text(HEADER + "straw,straw.png,1,0.25\n", encoding="utf-8")
-    with pytest.raises(ConfigurationError, match="does not exist"):
-        import_expforce_csv(tmp_path / "pool", elsewhere / "pool.csv")
     summary = import_expforce_csv(tmp_path / "pool", elsewhere / "pool.csv", images_dir=published)
-    assert [oid for oid, _ in summary.imported] == ["straw"]
+    assert [oid for oid, _ in summary.imported] == ["straw"] and summary.missing_image == []
+    assert _table(tmp_path / "pool")["straw"]["image_path"].endswith(".png")
     with pytest.raises(ConfigurationError, match="not a directory"):
         parse_expforce_csv(elsewhere / "pool.csv", images_dir=tmp_path / "none")
+
+
+def test_a_table_without_its_image_files_imports_and_the_imagefolder_leaves_those_out(
+        published: Path, tmp_path: Path) -> None:
+    """A published table is often shared without its images: every row imports, those without a file have no image,
+    and the image-based export lists them as not exported while the jsonl keeps them."""
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "pool.csv").write_text(HEADER + "straw,straw.png,1,0.25\nmustard,mustard.jpg,603,2.75\n",
+                                    encoding="utf-8")
+    (alone / "straw.png").write_bytes((published / "straw.png").read_bytes())  # one of the two images came along
+    root = tmp_path / "pool"
+    summary = import_expforce_csv(root, alone / "pool.csv")
+    assert [oid for oid, _ in summary.imported] == ["straw", "mustard"]
+    assert summary.without_image == ["mustard"] and summary.missing_image == [("mustard", alone / "mustard.jpg")]
+    assert summary.as_dict()["missing_image"] == [{"id": "mustard", "image": str(alone / "mustard.jpg")}]
+    table = _table(root)
+    assert not isinstance(table["mustard"]["image_path"], str) and table["mustard"]["f_star_n"] == 2.75
+    assert Pool(root).sessions("mustard")[0].record["imported_from"]["image"] == str(alone / "mustard.jpg")
+    images = export_pool(root, tmp_path / "imagefolder", "imagefolder")
+    assert images.left_out_no_image == ["mustard"]
+    assert export_pool(root, tmp_path / "jsonl", "jsonl").without_image == ["mustard"]
 
 
 def test_round_trip_export_then_import_keeps_f_star_and_mass(tmp_path: Path, helpers: SimpleNamespace) -> None:
