@@ -36,6 +36,7 @@ from forcepool.collector.catalog_campaign import (
 )
 from forcepool.collector.child_process import start_child
 from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope
+from forcepool.collector.log_format import configure_cli_logging
 from forcepool.collector.log_worker import LogWorker
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool
@@ -201,7 +202,7 @@ def _serve_reports(workers: list[JobProcess], next_object: Callable[[], CatalogO
 
 def main() -> None:
     """The job process's entry point: ``python -m forcepool.collector.campaign_jobs FD``."""
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    configure_cli_logging()
     _serve(Connection(int(sys.argv[1])))
 
 
