@@ -7,12 +7,14 @@ the other commands. The exit codes are in :mod:`forcepool.collector.cli.support`
 
 from __future__ import annotations
 
-import logging
+import importlib.metadata
+from typing import Optional
 
 import typer
 
 from forcepool.collector.cli.exit_codes import EXIT_CODES_HELP, EXIT_INTERRUPTED
 from forcepool.collector.cli.lazy import LazyCommand, LazyGroup
+from forcepool.collector.log_format import configure_cli_logging
 
 __all__ = ["COMMANDS", "app", "main"]
 
@@ -45,6 +47,13 @@ COMMANDS: dict[str, LazyCommand] = {
 }
 
 
+def _print_version(value: bool) -> None:
+    """--version: the installed distribution's version, then exit."""
+    if value:
+        typer.echo(f"collect (forcepool) {importlib.metadata.version('forcepool')}")
+        raise typer.Exit()
+
+
 class CollectGroup(LazyGroup):
     """The top-level group: :data:`COMMANDS`."""
 
@@ -53,7 +62,7 @@ class CollectGroup(LazyGroup):
 
 app = typer.Typer(
     cls=CollectGroup,
-    help="Measure minimum grasp forces (F*) and collect them into an experience pool. " + EXIT_CODES_HELP,
+    help="Measure minimum grasp forces (F*) and collect them into an experience pool.\n\n" + EXIT_CODES_HELP,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -61,14 +70,17 @@ app = typer.Typer(
 
 
 @app.callback()
-def _collect() -> None:
+def _collect(
+    version: Optional[bool] = typer.Option(None, "--version", callback=_print_version, is_eager=True,
+                                           help="Show the version and exit."),
+) -> None:
     """Measure minimum grasp forces (F*) and collect them into an experience pool."""
     # A callback keeps `collect` a group although no command is registered on the app itself (CollectGroup adds them).
 
 
 def main() -> None:
     """Entry point of the `collect` console script."""
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    configure_cli_logging()
     try:
         app()
     except KeyboardInterrupt:  # before a command's own handling is in place (start-up, imports)

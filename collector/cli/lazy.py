@@ -10,6 +10,8 @@ from typing import Any, ClassVar
 import typer
 from typer.core import TyperGroup
 
+from forcepool.collector.cli.help_text import tidy_help
+
 __all__ = ["LazyCommand", "LazyGroup"]
 
 
@@ -52,26 +54,33 @@ class LazyGroup(TyperGroup):
         if isinstance(target, typer.Typer):  # a command group, even with a single subcommand
             group = typer.main.get_group(target)
             group.name = cmd_name
-            return group
+            return tidy_help(group, ctx)
         single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
         single.command(cmd_name)(target)
         command = typer.main.get_command(single)
         command.name = cmd_name
-        return command
+        return tidy_help(command, ctx)
 
     def format_help(self, ctx: Any, formatter: Any) -> None:
         """The group's help, drawn with rich alone: typer's own help renderer imports a markdown parser and
         pygments (0.15 s), which would make `collect --help` wait for them."""
         from rich import box
         from rich.console import Console
+        from rich.markup import escape
+        from rich.padding import Padding
         from rich.panel import Panel
         from rich.table import Table
 
+        from forcepool.collector.cli.options import reflow
+
         console = Console()
         console.print(f"\n Usage: {ctx.command_path} [OPTIONS] COMMAND [ARGS]...\n")
-        console.print(f" {self.help}\n", highlight=False)
+        for paragraph in reflow(self.help or "").split("\n\n"):  # wrapped with the usage line's indent kept
+            console.print(Padding(escape(paragraph), (0, 1, 1, 1)), highlight=False)
+        options = [(", ".join(param.opts), getattr(param, "help", None) or "") for param in self.get_params(ctx)
+                   if param.param_type_name == "option"]  # --version where the group has it, and --help
         commands = [(name, entry.one_line_help()) for name, entry in self.lazy_commands.items()]
-        for title, rows in (("Options", [("--help", "Show this message and exit.")]), ("Commands", commands)):
+        for title, rows in (("Options", options), ("Commands", commands)):
             grid = Table.grid(padding=(0, 3))
             grid.add_column(style="bold cyan", no_wrap=True)
             grid.add_column()
