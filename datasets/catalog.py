@@ -24,7 +24,7 @@ from __future__ import annotations
 import difflib
 import re
 import tomllib
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, get_args
 
@@ -39,6 +39,8 @@ __all__ = [
     "Catalog",
     "CatalogObject",
     "builtin_catalog_text",
+    "closest_ids",
+    "did_you_mean",
     "load_catalog",
     "parse_catalog_text",
 ]
@@ -173,13 +175,11 @@ class Catalog:
         try:
             return self._objects[object_id]
         except KeyError:
-            close = self.closest_ids(object_id)
-            hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-            raise ConfigurationError(f"unknown object {object_id!r}{hint}") from None
+            raise ConfigurationError(f"unknown object {object_id!r}{did_you_mean(object_id, self._objects)}") from None
 
     def closest_ids(self, unknown_id: str, n: int = 3) -> list[str]:
         """Up to n known ids that look like unknown_id (difflib), best first, for a "did you mean"."""
-        return difflib.get_close_matches(unknown_id, list(self._objects), n=n, cutoff=0.5)
+        return closest_ids(unknown_id, self._objects, n)
 
     def merged(self, other: Catalog) -> Catalog:
         """A new catalog with other's objects added; an object of other replaces one with the same id."""
@@ -188,14 +188,29 @@ class Catalog:
         return Catalog(list(merged.values()))
 
 
+def closest_ids(unknown_id: str, known_ids: Iterable[str], n: int = 3) -> list[str]:
+    """Up to n of known_ids that look like unknown_id (difflib), best first."""
+    return difflib.get_close_matches(unknown_id, list(known_ids), n=n, cutoff=0.5)
+
+
+def did_you_mean(unknown_id: str, known_ids: Iterable[str]) -> str:
+    """The "; did you mean 'a', 'b'?" that an unknown id's error ends with, or "" when no known id is close; every
+    command that takes an object id (run, describe, pool show) says it the same way."""
+    close = closest_ids(unknown_id, known_ids)
+    return f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+
+
 def _fail(source: str, where: str, message: str) -> ConfigurationError:
     return ConfigurationError(f"{source}: {where}: {message}")
 
 
+def _object_where(index: int, object_id: Any) -> str:
+    """Which object of a file an error is about, as its author counts them: "[[object]] 2 ('mug')", from 1."""
+    return f"[[object]] {index + 1}" + (f" ({object_id!r})" if isinstance(object_id, str) else "")
+
+
 def _parse_object(source: str, index: int, table: Any) -> CatalogObject:
-    where = f"object #{index}"
-    if isinstance(table, dict) and isinstance(table.get("id"), str):
-        where = f"object #{index} ({table['id']!r})"
+    where = _object_where(index, table.get("id") if isinstance(table, dict) else None)
     return validate_model(CatalogObject, table, f"{source}: {where}", noun="field")
 
 
@@ -217,7 +232,7 @@ def parse_catalog_text(text: str, source: str = "<string>") -> Catalog:
     for index, table in enumerate(tables):
         obj = _parse_object(source, index, table)
         if obj.id in seen:
-            raise _fail(source, f"object #{index} ({obj.id!r})", "duplicate id in this file")
+            raise _fail(source, _object_where(index, obj.id), "duplicate id in this file")
         seen.add(obj.id)
         objects.append(obj)
     return Catalog(objects)

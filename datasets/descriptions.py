@@ -18,7 +18,6 @@ killed midway. Batch ids sort by creation time (the same form as session ids), s
 
 from __future__ import annotations
 
-import difflib
 import json
 import os
 import secrets
@@ -27,6 +26,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
+from forcepool.datasets.catalog import did_you_mean
 from forcepool.datasets.csv_rows import read_csv_table
 from forcepool.datasets.pool import Pool, fsync_path, new_session_id
 from forcepool.datasets.records import FORMAT_VERSION, DescriptionBatch, DescriptionItem, record_json
@@ -93,8 +93,7 @@ def _check_known(pool: Pool, object_ids: Sequence[str], where: dict[str, str] | 
     known = set(pool.object_ids())
     for object_id in object_ids:
         if object_id not in known:
-            close = difflib.get_close_matches(object_id, sorted(known), n=3, cutoff=0.5)
-            hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+            hint = did_you_mean(object_id, sorted(known))
             prefix = f"{where[object_id]}: " if where and object_id in where else ""
             raise ConfigurationError(
                 f"{prefix}no sessions of {object_id!r} in {pool.root}: only measured or imported objects can be "

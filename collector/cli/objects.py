@@ -6,15 +6,13 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.table import Table
 
 from forcepool.collector.cli.exit_codes import EXIT_OK
 from forcepool.collector.cli.options import CatalogOption, JsonOption, print_json
-from forcepool.collector.cli.support import exits_cleanly, out_console
+from forcepool.collector.cli.support import exits_cleanly, print_table
 from forcepool.datasets.catalog import load_catalog
 
 objects_app = typer.Typer(help="The object catalog.", no_args_is_help=True)
-_out = out_console
 
 
 @objects_app.command("list")
@@ -25,11 +23,12 @@ def objects_list(catalog: Optional[list[Path]] = CatalogOption, json_output: boo
     if json_output:
         print_json([obj.to_dict() for obj in objects])
         return EXIT_OK
-    table = Table(title=f"{len(objects)} objects")
-    for column in ("id", "name", "category", "mass (g)", "shape", "size (mm)", "friction"):
-        table.add_column(column)
-    for obj in objects:
-        size = " x ".join(f"{v:g}" for v in obj.size_mm)
-        table.add_row(obj.id, obj.name, obj.category, f"{obj.mass_g:g}", obj.shape, size, f"{obj.friction:g}")
-    _out.print(table)
+    cells: dict[str, list[str]] = {
+        "id": [obj.id for obj in objects], "name": [obj.name for obj in objects],
+        "category": [obj.category for obj in objects], "mass (g)": [f"{obj.mass_g:g}" for obj in objects],
+        "shape": [obj.shape for obj in objects],
+        "size (mm)": [" x ".join(f"{v:g}" for v in obj.size_mm) for obj in objects],
+        "friction": [f"{obj.friction:g}" for obj in objects],
+    }
+    print_table(f"{len(objects)} objects", cells, numeric=("mass (g)", "friction"), never_cut=("id", "category"))
     return EXIT_OK

@@ -5,21 +5,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
 from forcepool.collector.cli.exit_codes import EXIT_OK
 from forcepool.collector.cli.options import JsonOption, PoolOption, print_json
-from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
+from forcepool.collector.cli.support import err_console, exits_cleanly, out_console, print_table
+from forcepool.datasets.catalog import did_you_mean
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import pool_table_rows
 from forcepool.protocols.errors import ConfigurationError
 
 _err = err_console
 _out = out_console
-
-
-#: Past this many rows `pool list` prints plain columns even on a terminal: rich lays out about 2,000 rows a second.
-RICH_TABLE_MAX_ROWS = 200
 
 
 @exits_cleanly
@@ -46,30 +42,8 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
         "trial forces (N)": [", ".join(f"{f:.2f}" for f in row["trial_forces_n"]) for row in rows],
         "source": [row["source"] for row in rows], "sessions": [str(row["n_sessions"]) for row in rows],
     }
-    if _out.is_terminal and count <= RICH_TABLE_MAX_ROWS:
-        table = Table(title=title)
-        for column in cells:
-            table.add_column(column)
-        for cells_of_row in zip(*cells.values(), strict=True):
-            table.add_row(*cells_of_row)
-        _out.print(table)
-    else:  # a pipe, or too many rows for rich (about half a millisecond a row): plain columns, nothing cut
-        print(title)
-        if count:
-            print(plain_columns(cells))
+    print_table(title, cells, numeric=("mass (g)", "F* (N)", "sessions"))
     return EXIT_OK
-
-
-def plain_columns(cells: dict[str, list[str]]) -> str:
-    """Columns of text under their headers, two spaces apart, numbers right-aligned, nothing cut."""
-    numeric = {"mass (g)", "F* (N)", "sessions"}
-    widths = {header: max(len(header), *(len(cell) for cell in column)) for header, column in cells.items()}
-
-    def line(values: list[str]) -> str:
-        return "  ".join(value.rjust(widths[h]) if h in numeric else value.ljust(widths[h])
-                         for h, value in zip(cells, values, strict=True)).rstrip()
-
-    return "\n".join([line(list(cells)), *(line(list(row)) for row in zip(*cells.values(), strict=True))])
 
 
 @exits_cleanly
@@ -81,7 +55,8 @@ def pool_show(
     """Show every session of one object, oldest first, with its trials."""
     sessions = Pool(pool).sessions(object_id)
     if not sessions:
-        raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/")
+        hint = did_you_mean(object_id, Pool(pool).object_ids())  # the same "did you mean" as run and describe
+        raise ConfigurationError(f"no sessions of {object_id!r} in {pool}/{hint}")
     if json_output:
         print_json({"object": object_id, "sessions": [{**s.record, "dir": str(s.dir)} for s in sessions]})
         return EXIT_OK

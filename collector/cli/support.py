@@ -9,7 +9,8 @@ Exit codes (also in the README and `collect --help`):
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, Optional, TypeVar
+from collections.abc import Collection, Mapping, Sequence
+from typing import Any, Callable, Literal, Optional, TypeVar
 
 import typer
 from rich.console import Console
@@ -19,6 +20,9 @@ from forcepool.protocols.errors import ForcepoolError
 
 err_console = Console(stderr=True, soft_wrap=True)
 out_console = Console(soft_wrap=True)
+
+#: Past this many rows a table prints plain columns even on a terminal: rich lays out about 2,000 rows a second.
+RICH_TABLE_MAX_ROWS = 200
 
 _Command = TypeVar("_Command", bound=Callable[..., Optional[int]])
 
@@ -45,3 +49,41 @@ def exits_cleanly(command: _Command) -> _Command:
         raise typer.Exit(code or EXIT_OK)
 
     return wrapper  # type: ignore[return-value]
+
+
+def print_table(title: str, cells: Mapping[str, Sequence[str]], *, numeric: Collection[str] = (),
+                never_cut: Collection[str] = ("id",)) -> None:
+    """A table on stdout: rich's on a terminal, :func:`plain_columns` in a pipe or past :data:`RICH_TABLE_MAX_ROWS`
+    rows. The columns named in never_cut (the ids the user types back) are never cut or wrapped, at any width; in
+    plain columns nothing is. The numeric columns are right-aligned."""
+    count = len(next(iter(cells.values()), ()))
+    if out_console.is_terminal and count <= RICH_TABLE_MAX_ROWS:
+        from rich import box
+        from rich.table import Table
+
+        table = Table(title=title, box=box.SIMPLE_HEAD)  # no column rules: more room at 80 columns
+        for column, values in cells.items():
+            justify: Literal["left", "right"] = "right" if column in numeric else "left"
+            if column in never_cut:
+                table.add_column(column, justify=justify, no_wrap=True,
+                                 min_width=max((len(v) for v in values), default=len(column)))
+            else:
+                table.add_column(column, justify=justify)
+        for row in zip(*cells.values(), strict=True):
+            table.add_row(*row)
+        out_console.print(table)
+    else:  # a pipe, or too many rows for rich (about half a millisecond a row): plain columns, nothing cut
+        print(title)
+        if count:
+            print(plain_columns(cells, numeric))
+
+
+def plain_columns(cells: Mapping[str, Sequence[str]], numeric: Collection[str] = ()) -> str:
+    """Columns of text under their headers, two spaces apart, the numeric ones right-aligned, nothing cut."""
+    widths = {header: max(len(header), *(len(cell) for cell in column)) for header, column in cells.items()}
+
+    def line(values: Sequence[str]) -> str:
+        return "  ".join(value.rjust(widths[h]) if h in numeric else value.ljust(widths[h])
+                         for h, value in zip(cells, values, strict=True)).rstrip()
+
+    return "\n".join([line(list(cells)), *(line(list(row)) for row in zip(*cells.values(), strict=True))])

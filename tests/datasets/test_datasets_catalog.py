@@ -99,8 +99,8 @@ crush_force_n = 50
         ('friction = 0.8', 'friction = 0.8\ncolour = "red"', r"unknown field 'colour'"),
         ('friction = 0.8', 'friction = 0.8\nrgba = [1, 2, 3, 4]', r"rgba = \[1, 2, 3, 4\]: must be 4 numbers in 0..1"),
         ('friction = 0.8', 'friction = 0.8\nrgba = [1, 1]', r"rgba = \[1, 1\]: must be 4 numbers in 0..1"),
-        ('id = "my_box"', 'id = "My Box"', r"object #0.*id = 'My Box': must be a slug"),
-        ('id = "my_box"\n', '', r"object #0: the field 'id' is required"),
+        ('id = "my_box"', 'id = "My Box"', r"\[\[object\]\] 1 \('My Box'\).*id = 'My Box': must be a slug"),
+        ('id = "my_box"\n', '', r"\[\[object\]\] 1: the field 'id' is required"),
     ],
 )
 def test_bad_values_are_one_clear_error(tmp_path: Path, replace: str, by: str, expected: str) -> None:
@@ -122,6 +122,6 @@ def test_malformed_files(tmp_path: Path) -> None:
         load_catalog([write(tmp_path, GOOD + GOOD)])
     with pytest.raises(ConfigurationError, match="cannot read catalog file"):
         load_catalog([tmp_path / "missing.toml"])
-    # The second object is the bad one: the error names its index and id.
-    with pytest.raises(ConfigurationError, match=r"object #1 \('other'\).*friction"):
+    # The second object is the bad one: the error names it as the file's author counts (from 1) and its id.
+    with pytest.raises(ConfigurationError, match=r"\[\[object\]\] 2 \('other'\).*friction"):
         load_catalog([write(tmp_path, GOOD + GOOD.replace("my_box", "other").replace("0.8", "-1"))])
