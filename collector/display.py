@@ -115,8 +115,8 @@ def summary_table(result: CampaignResult) -> Table:
                          f"median: {result.f_star_protocol_n:.2f} N)")
     elif result.f_star_n is not None:
         trials = len(result.trial_forces_n)
-        table.caption = (f"F* = {result.f_star_n:.2f} N (median of {trials} trial{'' if trials == 1 else 's'}, "
-                         "rounded up; not verified)")
+        source = "the one trial's force" if trials == 1 else f"the median of {trials} trials"
+        table.caption = f"F* = {result.f_star_n:.2f} N ({source}, rounded up; not verified)"
     else:
         table.caption = f"no F*: {result.failure_reason}"
     if result.mass is not None:

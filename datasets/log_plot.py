@@ -68,6 +68,8 @@ def default_plot_path(log: TrialLog, directory: Path = Path(".")) -> Path:
 
 def _state_spans(log: TrialLog, end_s: float) -> list[tuple[str, float, float]]:
     transitions = [(float(e["t_s"]), e.get("state_to")) for e in log.events if e.get("kind") == "transition"]
+    if not transitions:  # a log cut short before its first transition: nothing to shade
+        return []
     spans = []
     for (start_s, state), (stop_s, _next) in zip(transitions, transitions[1:] + [(end_s, None)], strict=True):
         if isinstance(state, str) and stop_s > start_s:
