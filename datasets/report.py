@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from forcepool.datasets.catalog import CATEGORIES
+from forcepool.datasets.figure_labels import far_from_fit_first, place_labels, plain_ticks
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import load_pool_table
 from forcepool.datasets.records import SessionStatus
@@ -222,10 +223,6 @@ def _plot_f_star_vs_mass(objects: pd.DataFrame, colours: dict[str, Any], path: P
         for name, part in weighed.groupby("category", sort=False):
             axes.scatter(part["mass_g"], part["f_star_n"], s=28, color=colours[str(name)], label=str(name),
                          edgecolor="black", linewidth=0.4, zorder=3)
-        if len(weighed) <= 60:
-            for row in weighed.itertuples(index=False):
-                axes.annotate(row.id, (row.mass_g, row.f_star_n), textcoords="offset points", xytext=(4, 3),
-                              fontsize=6, color="0.25")
         if logarithmic:
             axes.set_xscale("log")
             axes.set_yscale("log")
@@ -236,7 +233,20 @@ def _plot_f_star_vs_mass(objects: pd.DataFrame, colours: dict[str, Any], path: P
     axes.set_ylabel("F* (N)")
     axes.set_title("Minimum grasp force against mass (lines: F_grasp = m g / mu)")
     axes.grid(True, which="both", alpha=0.25)
+    if not weighed.empty:
+        _label_and_tick(axes, weighed)
     return _save(figure, path)
+
+
+def _label_and_tick(axes: Any, weighed: pd.DataFrame) -> None:
+    """The F*-against-mass figure's ticks as plain numbers, and its points labelled with their ids without overlap,
+    the objects farthest from the fit first (a label with no room is left out; see forcepool.datasets.figure_labels).
+    Called last: the labels are placed against the final layout."""
+    mass_g = weighed["mass_g"].to_numpy(dtype=float)
+    f_star = weighed["f_star_n"].to_numpy(dtype=float)
+    logarithmic = axes.get_xscale() == "log"
+    plain_ticks(axes, logarithmic)
+    place_labels(axes, mass_g, f_star, [str(i) for i in weighed["id"]], far_from_fit_first(mass_g, f_star, logarithmic))
 
 
 def _plot_f_star_per_category(objects: pd.DataFrame, colours: dict[str, Any], path: Path) -> Path:
