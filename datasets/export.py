@@ -6,8 +6,10 @@ gives it), with the latest description and the pre-grasp image:
 - ``jsonl``: ``pool.jsonl``, one JSON record per object (id, name, category, mass_g, description, image as a path
   relative to the export, f_star_n, f_star_verified, trial_forces_n, source), the images in ``images/``.
 - ``imagefolder``: the Hugging Face ImageFolder layout: the images with ``metadata.jsonl`` beside them (its
-  ``file_name`` names the image), so that ``datasets.load_dataset("imagefolder", data_dir=DIR)`` loads it with no
-  custom code. An object without an image cannot be a row there: it is left out and reported.
+  ``file_name`` names the image) and a dataset card, ``README.md``, that declares every column's type, so that
+  ``datasets.load_dataset(DIR)`` loads it with no custom code and with the same schema whatever the pool (an
+  imported pool's empty trial lists are lists of floats, not of nulls). An object without an image cannot be a
+  row there: it is left out and reported.
 - ``expforce-csv``: the layout of the published Exp-Force pool: ``pool.csv`` with the columns exactly
   ``Object,Image,Mass,Gripping Force`` (mass in grams, force in newtons), the images beside it. An object without an
   image has an empty ``Image`` and is reported.

@@ -80,8 +80,41 @@ class JsonlFormat(ExportFormat):
         _write_jsonl(folder / JSONL_NAME, records)
 
 
+#: The Hugging Face ``datasets`` feature of each imagefolder column, declared so that every export loads with the
+#: same schema: inferred from the rows, an imported pool's empty ``trial_forces_n`` lists (and a pool where no
+#: object has a mass) would come out as nulls.
+IMAGEFOLDER_FEATURES: tuple[tuple[str, dict[str, str]], ...] = (
+    ("image", {"dtype": "image"}), ("id", {"dtype": "string"}), ("name", {"dtype": "string"}),
+    ("category", {"dtype": "string"}), ("mass_g", {"dtype": "float64"}), ("description", {"dtype": "string"}),
+    ("f_star_n", {"dtype": "float64"}), ("f_star_verified", {"dtype": "bool"}),
+    ("trial_forces_n", {"sequence": "float64"}), ("source", {"dtype": "string"}),
+)
+CARD_NAME = "README.md"
+
+
+def dataset_card(image_suffixes: Sequence[str]) -> str:
+    """The export's dataset card (README.md): YAML front matter that ``datasets.load_dataset(DIR)`` reads, with
+    the features declared and the data files named (the images and metadata.jsonl, not the fold files), then what
+    the columns mean and their units."""
+    patterns = [f"*{suffix}" for suffix in sorted(set(image_suffixes))] + [METADATA_NAME]
+    # Each entry is written as JSON, which is YAML too: no YAML writer is needed for a fixed shape.
+    features = "".join(f"  - {json.dumps({'name': name, **kind})}\n" for name, kind in IMAGEFOLDER_FEATURES)
+    return (
+        "---\nconfigs:\n- config_name: default\n  drop_labels: true\n"
+        f"  data_files:\n  - split: train\n    path: {json.dumps(patterns)}\n  features:\n{features}---\n\n"
+        "# forcepool experience pool\n\n"
+        "One row per object: its pre-grasp image, id, name, category, mass (`mass_g`, grams), description, the "
+        "minimum grasp force F* (`f_star_n`, newtons), whether lifts verified it (`f_star_verified`), the forces of "
+        "its trials (`trial_forces_n`, newtons; empty for an imported pool) and where F* came from (`source`). "
+        "`manifest.json` holds the protocol and what was left out.\n\n"
+        "Load it with `datasets.load_dataset(\"path/to/this/folder\", split=\"train\")`, which reads the "
+        "features above.\n"
+    )
+
+
 class ImagefolderFormat(ExportFormat):
-    """A Hugging Face imagefolder: the images and ``metadata.jsonl`` side by side; objects need an image."""
+    """A Hugging Face imagefolder: the images and ``metadata.jsonl`` side by side, and a dataset card declaring
+    the features (:data:`IMAGEFOLDER_FEATURES`); objects need an image."""
 
     name = "imagefolder"
     needs_image = True
@@ -91,6 +124,8 @@ class ImagefolderFormat(ExportFormat):
 
     def write(self, folder: Path, records: list[dict[str, Any]]) -> None:
         _write_jsonl(folder / METADATA_NAME, records)
+        suffixes = [Path(str(record["file_name"])).suffix.lower() for record in records]
+        (folder / CARD_NAME).write_text(dataset_card(suffixes), encoding="utf-8")
 
 
 class ExpforceCsvFormat(ExportFormat):

@@ -91,21 +91,28 @@ def test_jsonl_has_one_record_per_object_with_images_and_a_manifest(pool_root: P
     assert manifest["folds"] is None and not (out / "folds").exists()
 
 
-def test_the_imagefolder_export_loads_with_hugging_face_datasets(pool_root: Path, tmp_path: Path) -> None:
-    out = tmp_path / "hf"
-    export_pool(pool_root, out, "imagefolder", folds=2, seed=3)
+def _load_with_hugging_face(out: Path, tmp_path: Path) -> dict[str, Any]:
+    """The export loaded by Hugging Face datasets as a user does (by its folder, which reads the dataset card):
+    its column names, its features and its rows (images as their sizes)."""
     code = (
         "import json, sys, datasets\n"
-        "ds = datasets.load_dataset('imagefolder', data_dir=sys.argv[1], cache_dir=sys.argv[2], split='train')\n"
+        "ds = datasets.load_dataset(sys.argv[1], cache_dir=sys.argv[2], split='train')\n"
         "rows = [{k: v for k, v in r.items() if k != 'image'} | {'size': list(r['image'].size)} for r in ds]\n"
-        "print(json.dumps({'columns': ds.column_names, 'rows': rows}))\n"
+        "print(json.dumps({'columns': ds.column_names, 'features': str(ds.features), 'rows': rows}))\n"
     )
     env = {**os.environ, "HF_DATASETS_OFFLINE": "1", "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf-home")}
     # Run from tmp_path: the repository root holds a folder named datasets that would shadow Hugging Face's.
-    proc = subprocess.run([sys.executable, "-c", code, str(out), str(tmp_path / "hf-cache")], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-c", code, str(out), str(tmp_path / f"hf-cache-{out.name}")],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    loaded = json.loads(proc.stdout.strip().splitlines()[-1])
+    loaded: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return loaded
+
+
+def test_the_imagefolder_export_loads_with_hugging_face_datasets(pool_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "hf"
+    export_pool(pool_root, out, "imagefolder", folds=2, seed=3)
+    loaded = _load_with_hugging_face(out, tmp_path)
     assert loaded["columns"] == ["image", "id", "name", "category", "mass_g", "description", "f_star_n",
                                  "f_star_verified", "trial_forces_n", "source"]
     rows = sorted(loaded["rows"], key=lambda r: r["id"])
@@ -128,6 +135,33 @@ def test_the_expforce_csv_has_exactly_the_published_columns(pool_root: Path, tmp
     egg = rows[0]
     assert float(egg[2]) == catalog["egg"].mass_g and float(egg[3]) == 0.25
     assert all((out / r[1]).is_file() and (out / r[1]).parent == out for r in rows)
+
+
+def test_every_imagefolder_export_loads_with_the_same_declared_schema(pool_root: Path, tmp_path: Path,
+                                                                      helpers: SimpleNamespace) -> None:
+    """An imported pool has no trials: inferred from its rows, trial_forces_n would load as a list of nulls. The
+    dataset card declares the features, so it loads exactly as a measured pool does."""
+    import cv2
+
+    from forcepool.datasets.import_pool import import_expforce_csv
+
+    published = tmp_path / "published"
+    published.mkdir()
+    for index, name in enumerate(("blue_mug", "red_cup")):
+        assert cv2.imwrite(str(published / f"{name}.png"), helpers.random_image(index))
+    (published / "pool.csv").write_text("Object,Image,Mass,Gripping Force\nblue mug,blue_mug.png,120,1.5\n"
+                                        "red cup,red_cup.png,30,1.0\n", encoding="utf-8")
+    import_expforce_csv(tmp_path / "imported", published / "pool.csv")
+    export_pool(tmp_path / "imported", tmp_path / "from-import", "imagefolder")
+    export_pool(pool_root, tmp_path / "from-measured", "imagefolder")
+    from_import = _load_with_hugging_face(tmp_path / "from-import", tmp_path)
+    from_measured = _load_with_hugging_face(tmp_path / "from-measured", tmp_path)
+    assert "'trial_forces_n': List(Value('float64'))" in from_import["features"]
+    assert from_import["features"] == from_measured["features"]
+    assert [r["trial_forces_n"] for r in from_import["rows"]] == [[], []]
+    card = (tmp_path / "from-import" / "README.md").read_text(encoding="utf-8")
+    assert card.startswith("---\nconfigs:\n") and "f_star_n" in card
+    assert "README.md" in _manifest(tmp_path / "from-import")["files"]
 
 
 def test_objects_without_an_image_are_exported_without_one_or_reported(pool_root: Path, tmp_path: Path) -> None:
