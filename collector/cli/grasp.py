@@ -21,6 +21,7 @@ from forcepool.collector.cli.options import (
     RigOption,
     SeedOption,
     lookup_object,
+    object_markup,
     print_json,
     protocol_params,
     reflow,
@@ -120,7 +121,7 @@ def grasp_command(
             check = run_grasp_check(the_rig, obj, params, experience_pool, force_n=force_n, hold_s=hold_s, seed=seed,
                                     f_star_n=f_star_n)
         else:
-            err_console.print(f"grasp check of [bold]{obj.name}[/] ({obj.id}) at {force_n:g} N, hold {hold_s:g} s, "
+            err_console.print(f"grasp check of {object_markup(obj)}, at {force_n:g} N, hold {hold_s:g} s, "
                               f"on rig {rig_spec.name!r}")
             with CampaignDisplay(err_console, obj.id, 1, params.lift_height_mm) as display:
                 display.trial_started(1)

@@ -15,6 +15,7 @@ from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
 from forcepool.protocols.errors import ConfigurationError
 
 if TYPE_CHECKING:  # imported where used: `collect pool list` and the other data commands need none of them
+    from forcepool.collector.new_object import NewObject
     from forcepool.collector.params import ProtocolParams
     from forcepool.datasets.catalog import CatalogObject
     from forcepool.drivers.rig_file import RigSpec
@@ -49,6 +50,18 @@ def lookup_object(files: Optional[list[Path]], object_id: str) -> CatalogObject:
         return catalog.get(object_id)
     except ConfigurationError as error:
         raise ConfigurationError(f"{error} (`collect objects list` shows them all)") from None
+
+
+def object_markup(obj: CatalogObject | NewObject) -> str:
+    """How a command names the object it works on, as rich markup: the id the user typed first, then the name and
+    mass ("mustard: mustard bottle (YCB 006), 603 g"; "in no catalog" for an object known only by id and name),
+    never the name's parentheses beside ours."""
+    from rich.markup import escape
+
+    from forcepool.datasets.catalog import CatalogObject
+
+    known = f"{obj.mass_g:g} g" if isinstance(obj, CatalogObject) else "in no catalog"
+    return f"[bold]{escape(obj.id)}[/]: {escape(obj.name)}, {known}"
 
 
 def resolve_force_limit_n(rig_spec: RigSpec, requested_n: Optional[float], protocol_n: float) -> float:

@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.markup import escape
 
 from forcepool.collector.campaign import CampaignInterrupted, run_campaign
 from forcepool.collector.catalog_campaign import (
@@ -33,6 +32,7 @@ from forcepool.collector.cli.options import (
     RigOption,
     live_address,
     lookup_object,
+    object_markup,
     print_json,
     protocol_params,
 )
@@ -209,8 +209,7 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject | NewObject, catalog: Op
                 print_json(campaign_json(interrupted.result))
                 raise
         else:
-            known = f"{obj.mass_g:g} g" if isinstance(obj, CatalogObject) else "in no catalog"
-            _err.print(f"measuring [bold]{obj.id}[/]: {escape(obj.name)}, {known}, on rig {rig_spec.name!r}")
+            _err.print(f"measuring {object_markup(obj)}, on rig {rig_spec.name!r}")
             with CampaignDisplay(_err, obj.id, params.trials, params.lift_height_mm) as display:
                 result = run_campaign(
                     the_rig, obj, params, experience_pool, seed=seed,

@@ -29,6 +29,7 @@ from forcepool.collector.cli.options import (
     SeedOption,
     live_address,
     lookup_object,
+    object_markup,
     print_json,
     protocol_params,
     reflow,
@@ -128,7 +129,7 @@ def run_teleop_session(
     source = operator_input(sys.stdin)
     try:
         console.print(
-            f"teleoperation of [bold]{obj.name}[/] ({obj.id}, {obj.mass_g:g} g) on rig {rig_spec.name!r}, "
+            f"teleoperation of {object_markup(obj)}, on rig {rig_spec.name!r}, "
             f"force limit {params.force_limit_n:g} N; "
             + ("keys: " + KEY_HELP if source.mode == "keys" else "reading one command per line from standard input")
         )
