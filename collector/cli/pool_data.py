@@ -241,7 +241,7 @@ def import_command(
         err_console.print(f"{len(summary.without_image)} object(s) without an image: "
                           f"{_listing(summary.without_image)}", markup=False, highlight=False)
     if summary.missing_image:
-        folder = summary.missing_image[0][1].parent
+        folder = summary.missing_image[0][1].parent.absolute()
         err_console.print(f"{len(summary.missing_image)} image file(s) not found in {folder} (--images says where "
                           "they are); the imagefolder export leaves those objects out", markup=False, highlight=False)
     return EXIT_OK

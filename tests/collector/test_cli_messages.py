@@ -3,6 +3,7 @@ never cut, the same "did you mean" everywhere an id is typed, and plain wording.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -78,3 +79,24 @@ def test_run_says_which_object_once_and_one_trial_is_no_median(tmp_path: Path) -
     assert "measuring egg: chicken egg, 60 g, on rig 'sim'" in proc.stderr
     assert "F* = 1.50 N (the one trial's force, rounded up; not verified)" in proc.stdout
     assert "median of 1" not in proc.stdout + proc.stderr
+
+
+def test_the_published_table_without_its_images_imports_and_says_so(tmp_path: Path) -> None:
+    """The paper's published 129-object table (tests/fixtures), shared without its image files but one."""
+    import csv
+
+    import cv2
+    import numpy as np
+
+    published = Path(__file__).resolve().parents[1] / "fixtures" / "expforce_pool_129.csv"
+    (tmp_path / "pool.csv").write_bytes(published.read_bytes())
+    with published.open(encoding="utf-8", newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert cv2.imwrite(str(tmp_path / rows[0]["Image"]), np.full((48, 64, 3), 90, np.uint8))
+    imported = collect("pool", "import", "pool.csv", cwd=tmp_path)
+    assert imported.returncode == 0, imported.stderr
+    assert f"imported {len(rows)} object(s)" in imported.stdout
+    assert f"{len(rows) - 1} image file(s) not found in {tmp_path}" in imported.stderr
+    exported = collect("export", "--format", "imagefolder", "--out", "hf", "--json", cwd=tmp_path)
+    assert exported.returncode == 0, exported.stderr
+    assert len(json.loads(exported.stdout)["left_out_no_image"]) == len(rows) - 1
