@@ -7,7 +7,6 @@ the other commands. The exit codes are in :mod:`forcepool.collector.cli.support`
 
 from __future__ import annotations
 
-import importlib.metadata
 from typing import Optional
 
 import typer
@@ -50,6 +49,8 @@ COMMANDS: dict[str, LazyCommand] = {
 def _print_version(value: bool) -> None:
     """--version: the installed distribution's version, then exit."""
     if value:
+        import importlib.metadata  # here, not at the top: `collect --help` does not wait for it
+
         typer.echo(f"collect (forcepool) {importlib.metadata.version('forcepool')}")
         raise typer.Exit()
 

@@ -12,6 +12,7 @@ from typing import Any, Optional
 import typer
 
 from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT
+from forcepool.collector.cli.help_text import reflow
 from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
@@ -24,7 +25,6 @@ from forcepool.collector.cli.options import (
     object_markup,
     print_json,
     protocol_params,
-    reflow,
 )
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.display import CampaignDisplay

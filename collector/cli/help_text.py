@@ -7,7 +7,7 @@ import re
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["tidy_help"]
+__all__ = ["reflow", "tidy_help"]
 
 _LIST_TYPE = re.compile(r"<list\[(\w+)\]>")
 
@@ -23,6 +23,11 @@ def _element_type(display: Callable[..., str | None]) -> Callable[..., str | Non
     return shown
 
 
+def reflow(text: str) -> str:
+    """A help text with each paragraph on one line, so that the terminal's width wraps it, not the source's."""
+    return "\n\n".join(" ".join(paragraph.split()) for paragraph in text.strip().split("\n\n"))
+
+
 def tidy_help(command: Any, ctx: Any) -> Any:
     """A command (and its subcommands) with its help tidied, returned.
 
@@ -36,8 +41,6 @@ def tidy_help(command: Any, ctx: Any) -> Any:
     have, not by click's classes.
     """
     from rich.markup import escape
-
-    from forcepool.collector.cli.options import reflow
 
     if command.help:
         command.help = escape(reflow(command.help))

@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import typer
 from typer.core import TyperGroup
 
-from forcepool.collector.cli.help_text import tidy_help
+from forcepool.collector.cli.help_text import reflow, tidy_help
 
 __all__ = ["LazyCommand", "LazyGroup"]
 
@@ -70,8 +70,6 @@ class LazyGroup(TyperGroup):
         from rich.padding import Padding
         from rich.panel import Panel
         from rich.table import Table
-
-        from forcepool.collector.cli.options import reflow
 
         console = Console()
         console.print(f"\n Usage: {ctx.command_path} [OPTIONS] COMMAND [ARGS]...\n")

@@ -99,11 +99,6 @@ def protocol_params(protocol: Optional[Path], rig_spec: RigSpec, force_limit_n: 
     return params.with_overrides(force_limit_n=resolve_force_limit_n(rig_spec, force_limit_n, protocol_n))
 
 
-def reflow(text: str) -> str:
-    """A help text with each paragraph on one line, so that the terminal's width wraps it, not the source's."""
-    return "\n\n".join(" ".join(paragraph.split()) for paragraph in text.strip().split("\n\n"))
-
-
 def print_json(data: Any) -> None:
     """One JSON document on stdout."""
     sys.stdout.write(json.dumps(data, indent=2, default=str) + "\n")

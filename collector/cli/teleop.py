@@ -16,6 +16,7 @@ from rich.prompt import Confirm
 from rich.table import Table
 
 from forcepool.collector.cli.exit_codes import EXIT_DEVICE_FAULT, EXIT_NEEDS_TELEOP, EXIT_OK
+from forcepool.collector.cli.help_text import reflow
 from forcepool.collector.cli.options import (
     CatalogOption,
     ForceLimitOption,
@@ -32,7 +33,6 @@ from forcepool.collector.cli.options import (
     object_markup,
     print_json,
     protocol_params,
-    reflow,
 )
 from forcepool.collector.cli.support import err_console, exits_cleanly, out_console
 from forcepool.collector.live_view import LiveAddress
