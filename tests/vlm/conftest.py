@@ -99,8 +99,11 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_response(status)
         self.send_header("Content-Type", "application/json")
         self.send_header("Content-Length", str(len(payload)))
-        self.end_headers()
-        self.wfile.write(payload)
+        try:
+            self.end_headers()
+            self.wfile.write(payload)
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the client gave up first (the timeout test's slow answer): nothing is left to tell it
 
     def _error(self, status: int, message: str, code: str) -> None:
         self._send(status, {"error": {"message": message, "type": "invalid_request_error", "code": code}})
