@@ -116,7 +116,6 @@ def main() -> None:
     print(f"stack overhead (campaign / its stepSimulation): {in_process_s / stepping_s:4.2f}x  (aim <= 1.5x)")
     print(f"bare stepSimulation at rest:    {at_rest_s:6.2f} s, {at_rest_s * us:5.1f} us/step "
           f"(campaign / this: {in_process_s / at_rest_s:4.2f}x)")
-    print(f"start-up and exit (command - in process): {command_s - in_process_s:5.2f} s")
 
 
 if __name__ == "__main__":

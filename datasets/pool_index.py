@@ -113,10 +113,13 @@ def _trusted(key: FileKey | None, scan_started_ns: int) -> FileKey | None:
     return key if key is not None and key[3] < scan_started_ns - RACY_MARGIN_NS else None
 
 
+_FIELD_COUNT = len(dataclass_fields(TableFields))
+
+
 def _stored_fields(session_id: str, values: object) -> TableFields:
     """A session's fields as the index stores them (a list in field order), checked enough that an index of
     another layout is refused rather than read as rows."""
-    if not isinstance(values, list) or len(values) != len(dataclass_fields(TableFields)) or values[0] != session_id:
+    if not isinstance(values, list) or len(values) != _FIELD_COUNT or values[0] != session_id:
         raise ValueError(f"session {session_id}: not this index's layout")
     return TableFields(*values)
 
@@ -155,27 +158,39 @@ def _object_entry(pool: Pool, object_id: str, known: _ObjectEntry | None,
                   scan_started_ns: int) -> tuple[_ObjectEntry, bool]:
     """One object's entry as it is now, and whether it differs from ``known``: what is unchanged comes from
     ``known``, the rest is read in full."""
-    sessions_dir = os.path.join(pool.root, OBJECTS_DIR, object_id, SESSIONS_DIR)
+    # Strings, not os.path.join or pathlib, on this path: 20,000 joins were a third of reading 10,000 sessions.
+    sessions_dir = f"{pool.root}{os.sep}{OBJECTS_DIR}{os.sep}{object_id}{os.sep}{SESSIONS_DIR}"
     directory_key = _key(sessions_dir)
     if known is not None and directory_key is not None and known.directory_key == directory_key:
+        if all(key is not None and key == _key(f"{sessions_dir}{os.sep}{session_id}{os.sep}{SESSION_FILE}")
+               for session_id, (key, _fields) in known.sessions.items()):
+            _check_images(known, sessions_dir)
+            return known, False  # the common case: nothing changed, nothing built
         session_ids = known.session_ids
     else:
         session_ids = pool.listed_session_ids(object_id) if directory_key is not None else []
     sessions = {}
     for session_id in session_ids:
-        directory = f"{sessions_dir}{os.sep}{session_id}"  # not os.path.join: 20,000 joins were a third of a read
+        directory = f"{sessions_dir}{os.sep}{session_id}"
         file_key = _key(f"{directory}{os.sep}{SESSION_FILE}")
         cached = known.sessions.get(session_id) if known is not None else None
         if cached is not None and file_key is not None and cached[0] == file_key:
             fields = cached[1]
-            if fields.image is not None and leaves_directory(directory, fields.image):
-                raise PoolError(f"{directory}{os.sep}{SESSION_FILE}: image = {fields.image!r}: leads out of the "
-                                "session directory")
         else:
             fields = TableFields.of(pool.load_session(object_id, Path(directory)))
         sessions[session_id] = (_trusted(file_key, scan_started_ns), fields)
     entry = _ObjectEntry(_trusted(directory_key, scan_started_ns), session_ids, sessions)
+    _check_images(entry, sessions_dir)
     return entry, entry != known
+
+
+def _check_images(entry: _ObjectEntry, sessions_dir: str) -> None:
+    """PoolError when a row's image path now leads out of its session (a link put there after it was indexed)."""
+    for session_id, (_key_now, fields) in entry.sessions.items():
+        directory = f"{sessions_dir}{os.sep}{session_id}"
+        if fields.image is not None and leaves_directory(directory, fields.image):
+            raise PoolError(f"{directory}{os.sep}{SESSION_FILE}: image = {fields.image!r}: leads out of the "
+                            "session directory")
 
 
 def table_fields_by_object(pool: Pool) -> dict[str, list[TableFields]]:

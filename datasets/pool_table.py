@@ -36,12 +36,12 @@ def pool_table_rows(root: Path) -> list[dict[str, Any]]:
         if not measured:
             continue
         latest = measured[-1]
-        directory = os.path.join(objects_dir, object_id, SESSIONS_DIR, latest.session_id)
+        directory = f"{objects_dir}{os.sep}{object_id}{os.sep}{SESSIONS_DIR}{os.sep}{latest.session_id}"
         rows.append({
             "id": object_id, "name": latest.name, "category": latest.category, "mass_g": latest.mass_g,
             "mass_g_measured": latest.mass_g_measured,
             "description": described[object_id].text if object_id in described else latest.description,
-            "image_path": None if latest.image is None else os.path.join(directory, latest.image),
+            "image_path": None if latest.image is None else f"{directory}{os.sep}{latest.image}",
             "f_star_n": latest.f_star_n, "f_star_verified": latest.f_star_verified,
             "trial_forces_n": list(latest.trial_forces_n), "source": latest.source,
             "session_id": latest.session_id, "started_at": latest.started_at, "ended_at": latest.ended_at,
