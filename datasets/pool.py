@@ -102,7 +102,6 @@ __all__ = [
     "pending_batches",
     "pool_lock",
     "leaves_directory",
-    "read_session_bytes",
     "read_session_file",
 ]
 
@@ -396,7 +395,7 @@ def leaves_directory(directory: str | Path, relative: str) -> bool:
     return not Path(directory, relative).resolve().is_relative_to(Path(directory).resolve())
 
 
-def read_session_bytes(path: str | Path) -> bytes:
+def _read_session_bytes(path: Path) -> bytes:
     """The bytes of a session.json; PoolError naming it when it is missing, not a regular file or unreadable."""
     try:
         # O_NONBLOCK: opening a FIFO planted in the pool must not block every reader; no effect on a regular file
@@ -414,12 +413,11 @@ def read_session_bytes(path: str | Path) -> bytes:
             raise PoolError(f"{path}: cannot read: {exc}") from None
 
 
-def read_session_file(path: Path, content: bytes | None = None) -> tuple[dict[str, Any], Session]:
+def read_session_file(path: Path) -> tuple[dict[str, Any], Session]:
     """A session.json as stored (a dict) and as its record, validated (its paths relative, inside its directory);
-    PoolError naming the file and the field otherwise. Files of every format version up to FORMAT_VERSION read.
-    content is the file's bytes when the caller has read them already."""
+    PoolError naming the file and the field otherwise. Files of every format version up to FORMAT_VERSION read."""
     try:
-        text = (read_session_bytes(path) if content is None else content).decode("utf-8")
+        text = _read_session_bytes(path).decode("utf-8")
     except UnicodeDecodeError as exc:
         raise PoolError(f"{path}: cannot read: {exc}") from None
     try:
@@ -498,14 +496,13 @@ class Pool:
         """Ids of the sessions of batches not finished yet: hidden, so that a batch shows all or nothing."""
         return {session_id for journal in pending_batches(self.root).values() for _oid, session_id in journal or []}
 
-    def load_session(self, object_id: str, directory: Path, content: bytes | None = None) -> SessionRecord:
-        """The committed session in directory (of object_id), validated; PoolError naming its file otherwise.
-        content is its session.json's bytes when the caller has read them already."""
-        return self._load(object_id, directory, content)
+    def load_session(self, object_id: str, directory: Path) -> SessionRecord:
+        """The committed session in directory (of object_id), validated; PoolError naming its file otherwise."""
+        return self._load(object_id, directory)
 
-    def _load(self, object_id: str, directory: Path, content: bytes | None = None) -> SessionRecord:
+    def _load(self, object_id: str, directory: Path) -> SessionRecord:
         path = directory / SESSION_FILE
-        stored, session = read_session_file(path, content)
+        stored, session = read_session_file(path)
         if stored.get("session_id") != directory.name:
             raise PoolError(f"{path}: session_id {stored.get('session_id')!r} does not match its directory")
         if session.object_id != object_id:

@@ -15,6 +15,9 @@ from forcepool.drivers.registry import DEFAULT_FORCE_LIMIT_N, DEFAULT_RIG
 from forcepool.protocols.errors import ConfigurationError
 
 if TYPE_CHECKING:  # imported where used: `collect pool list` and the other data commands need none of them
+    from rich.console import Console
+
+    from forcepool.collector.live_view import LiveAddress
     from forcepool.collector.new_object import NewObject
     from forcepool.collector.params import ProtocolParams
     from forcepool.datasets.catalog import CatalogObject
@@ -114,7 +117,7 @@ LiveHostOption = typer.Option(
 LivePortOption = typer.Option(8765, "--live-port", min=0, max=65535, help="The --live port (0: any free one).")
 
 
-def live_address(live: bool, host: str, port: int) -> Any:
+def live_address(live: bool, host: str, port: int) -> LiveAddress | None:
     """The live view's address for --live (None without it), once its package is known to be installed."""
     if not live:
         return None
@@ -122,3 +125,10 @@ def live_address(live: bool, host: str, port: int) -> Any:
 
     require_live_view()
     return LiveAddress(host, port)
+
+
+def announce_live_view(console: Console, url: str | None) -> None:
+    """Tell the user where the live view is served (nothing when there is none)."""
+    if url is not None:
+        console.print(f"live view: {url} (in Foxglove: Open connection, Foxglove WebSocket)", markup=False,
+                      highlight=False)

@@ -30,6 +30,7 @@ from forcepool.collector.cli.options import (
     LivePortOption,
     PoolOption,
     RigOption,
+    announce_live_view,
     live_address,
     lookup_object,
     object_markup,
@@ -200,8 +201,7 @@ def _run_one(setup: CatalogRunSetup, obj: CatalogObject | NewObject, catalog: Op
     with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig, \
             LogWorker(setup.live) as log_worker:
         check_rig_can_measure(the_rig, obj)
-        if log_worker.live_url is not None:
-            _announce_live_view(log_worker.live_url)
+        announce_live_view(_err, log_worker.live_url)
         if json_output:
             try:
                 result = run_campaign(the_rig, obj, params, experience_pool, seed=seed, log_worker=log_worker)
@@ -254,11 +254,8 @@ def _measure(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optiona
 
         return measure_in_jobs(dataclasses.replace(setup, parallel=True), objects, jobs, skip_measured=skip,
                                on_outcome=on_outcome)
-    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome, on_live_url=_announce_live_view)
-
-
-def _announce_live_view(url: str) -> None:
-    _err.print(f"live view: {url} (in Foxglove: Open connection, Foxglove WebSocket)", markup=False, highlight=False)
+    return measure_here(setup, objects, skip_measured=skip, on_outcome=on_outcome,
+                        on_live_url=lambda url: announce_live_view(_err, url))
 
 
 def _run_many(setup: CatalogRunSetup, objects: list[CatalogObject], jobs: Optional[int], options: _JobOptions,

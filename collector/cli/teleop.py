@@ -28,6 +28,7 @@ from forcepool.collector.cli.options import (
     ProtocolOption,
     RigOption,
     SeedOption,
+    announce_live_view,
     live_address,
     lookup_object,
     object_markup,
@@ -138,9 +139,7 @@ def run_teleop_session(
             console.print(f"{obj.id} needs teleoperation: {pending[obj.id].reason}", markup=False)
         with open_rig_spec(rig_spec, seed=seed, force_limit_n=params.force_limit_n) as the_rig, \
                 LogWorker(live) as log_worker:
-            if log_worker.live_url is not None:
-                console.print(f"live view: {log_worker.live_url} (in Foxglove: Open connection, Foxglove WebSocket)",
-                              markup=False, highlight=False)
+            announce_live_view(console, log_worker.live_url)
             with TeleopDisplay(console, obj.id, params.lift_height_mm, live=source.mode == "keys"
                                and console.is_terminal) as display:
                 result = run_teleop(
