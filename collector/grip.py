@@ -55,13 +55,16 @@ class GripWatch:
         """Whether the grasp force has now been over the force limit for force_confirm_s."""
         p = self.params
         over = obs.grasp_force_n > p.force_limit_n
-        return over and self._over.hold(over, obs.t_s) >= p.force_confirm_s
+        # The timer sees every sample, so that a dip under the limit starts the confirmation again.
+        over_s = self._over.hold(over, obs.t_s)
+        return over and over_s >= p.force_confirm_s
 
     def dropped(self, obs: Observation, reference_force_n: float) -> bool:
         """Whether the grasp force has now been below drop_force_fraction x reference_force_n for drop_confirm_s."""
         p = self.params
         lost = obs.grasp_force_n < p.drop_force_fraction * reference_force_n
-        return lost and self._low.hold(lost, obs.t_s) >= p.drop_confirm_s
+        lost_s = self._low.hold(lost, obs.t_s)
+        return lost and lost_s >= p.drop_confirm_s
 
     def new_slip(self, obs: Observation) -> bool:
         """Whether a new slip event starts with this sample (counted in slip_events)."""
@@ -94,23 +97,34 @@ class ForceHold:
         self.force_limit_n = force_limit_n
         self.open_gap_mm = open_gap_mm
         self.min_gap_mm = min_gap_mm
-        self.target_force_n: float | None = None
-        self._window: deque[tuple[float, float]] = deque()
+        self._target_force_n: float | None = None
+        # The last settle_s of samples, as times and grasp forces, and how many of those forces are off the target
+        # by more than the sample tolerance: settled is asked every step, so it must not rescan the window.
+        self._times_s: deque[float] = deque()
+        self._forces_n: deque[float] = deque()
+        self._off_target = 0
         self._t_target_s = 0.0
+
+    @property
+    def target_force_n(self) -> float | None:
+        """The grasp force held now (N), or None; set with :meth:`set_target`."""
+        return self._target_force_n
 
     def set_target(self, target_force_n: float | None, t_s: float) -> None:
         """Hold this grasp force from now on (None: hold nothing); the settling starts again."""
-        self.target_force_n = target_force_n
-        self._window.clear()
+        self._target_force_n = target_force_n
+        self._times_s.clear()
+        self._forces_n.clear()
+        self._off_target = 0
         self._t_target_s = t_s
 
     def restart_settling(self, t_s: float) -> None:
         """Forget the samples seen so far: the force must settle again from t_s."""
-        self.set_target(self.target_force_n, t_s)
+        self.set_target(self._target_force_n, t_s)
 
     def next_gap_mm(self, obs: Observation, dt_s: float, gap_command_mm: float) -> float:
         """The gap to command now, given the one commanded last (unchanged while no target is set)."""
-        target_n = self.target_force_n
+        target_n = self._target_force_n
         if target_n is None:
             return gap_command_mm
         s = self.settings
@@ -121,35 +135,39 @@ class ForceHold:
             speed_mm_s = max(-s.max_speed_mm_s, min(s.max_speed_mm_s, s.gain_mm_per_n_s * (target_n - force_n)))
         if force_n > self.force_limit_n:
             speed_mm_s = min(speed_mm_s, -s.search_speed_mm_s)
-        self._track(obs)
+        self._track(obs.t_s, force_n, target_n)
         return min(self.open_gap_mm, max(self.min_gap_mm, gap_command_mm - speed_mm_s * dt_s))
 
-    def _track(self, obs: Observation) -> None:
-        window = self._window
-        window.append((obs.t_s, obs.grasp_force_n))
-        start_s = obs.t_s - self.settings.settle_s
-        while window and window[0][0] < start_s - 1e-9:
-            window.popleft()
+    def _track(self, t_s: float, force_n: float, target_n: float) -> None:
+        times_s, forces_n = self._times_s, self._forces_n
+        tolerance_n = self.settings.sample_tolerance_n
+        times_s.append(t_s)
+        forces_n.append(force_n)
+        if abs(force_n - target_n) > tolerance_n:
+            self._off_target += 1
+        start_s = t_s - self.settings.settle_s - 1e-9
+        while times_s and times_s[0] < start_s:
+            times_s.popleft()
+            if abs(forces_n.popleft() - target_n) > tolerance_n:
+                self._off_target -= 1
 
     @property
     def settled(self) -> bool:
         """Whether the grasp force has settled at the target (see ForceHoldSettings)."""
-        target_n = self.target_force_n
-        window = self._window
-        if target_n is None or not window:
+        target_n = self._target_force_n
+        times_s = self._times_s
+        if target_n is None or not times_s or self._off_target:
             return False
         s = self.settings
-        if window[-1][0] - max(window[0][0], self._t_target_s) < s.settle_s - 1e-9:
-            return False
-        if any(abs(f - target_n) > s.sample_tolerance_n for _, f in window):
+        if times_s[-1] - max(times_s[0], self._t_target_s) < s.settle_s - 1e-9:
             return False
         return abs(self.settled_force_n - target_n) <= s.mean_tolerance_n
 
     @property
     def settled_force_n(self) -> float:
         """The mean grasp force over the last settle_s (0 before any sample)."""
-        window = self._window
-        return sum(f for _, f in window) / len(window) if window else 0.0
+        forces_n = self._forces_n
+        return sum(forces_n) / len(forces_n) if forces_n else 0.0
 
     def waited_s(self, t_s: float) -> float:
         """How long since the target was set (or settling restarted)."""
