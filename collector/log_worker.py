@@ -231,8 +231,11 @@ class QueuedTrialLog:
                 _log.error("trial log lost: %s", self.failure)
 
     def tactile(self, log_t_s: float, device_t_s: float, finger_forces_n: tuple[float, float], slip: bool) -> None:
-        """See TrialLogWriter.tactile."""
-        self._call("tactile", (log_t_s, device_t_s, finger_forces_n, slip))
+        """See TrialLogWriter.tactile (queued without the call through _call: this one comes every control step)."""
+        batch = self._batch
+        batch.append(("tactile", (log_t_s, device_t_s, finger_forces_n, slip)))
+        if len(batch) >= BATCH_CALLS:
+            self._flush()
 
     def gripper_state(self, t_s: float, gap_mm: float, commanded_gap_mm: float) -> None:
         """See TrialLogWriter.gripper_state."""

@@ -13,12 +13,17 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True, init=False)
 class Observation:
     """What the rig reports at one control step.
 
     finger_forces_n: normal force per finger (left, right); slip: the tactile slip flag; gap_mm: the measured gap;
-    height_mm: the arm height above the grasp pose; device_fault: a description when a device failed this step.
+    height_mm: the arm height above the grasp pose; device_fault: a description when a device failed this step;
+    grasp_force_n: the sum of both fingers' normal forces.
+
+    Read-only by contract, but not a frozen dataclass: the control loop builds one every step, and a frozen
+    dataclass costs microseconds more to build (each field goes through object.__setattr__). The grasp force is
+    summed once here because the machines read it several times a step.
     """
 
     t_s: float
@@ -26,12 +31,20 @@ class Observation:
     slip: bool
     gap_mm: float
     height_mm: float
-    device_fault: str | None = None
+    device_fault: str | None
+    grasp_force_n: float
 
-    @property
-    def grasp_force_n(self) -> float:
-        """The sum of both fingers' normal forces."""
-        return self.finger_forces_n[0] + self.finger_forces_n[1]
+    def __init__(
+        self, t_s: float, finger_forces_n: tuple[float, float], slip: bool, gap_mm: float, height_mm: float,
+        device_fault: str | None = None,
+    ) -> None:
+        self.t_s = t_s
+        self.finger_forces_n = finger_forces_n
+        self.slip = slip
+        self.gap_mm = gap_mm
+        self.height_mm = height_mm
+        self.device_fault = device_fault
+        self.grasp_force_n = finger_forces_n[0] + finger_forces_n[1]
 
 
 @dataclass(frozen=True)

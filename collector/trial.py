@@ -166,31 +166,43 @@ class TrialRunner:
         measured."""
         clock = self.rig.clock
         state_every = max(1, round(STATE_LOG_PERIOD_S / clock.period_s))
+        interrupt, on_step, display_every = self.interrupt, self.on_step, self.display_every
+        # The loop runs every control step (500 times a simulated second), so it calls a hook only where a subclass
+        # overrides it, checks for a stop inline, and takes the log afresh each step (teleoperation replaces it).
+        before_step = self._before_step if type(self)._before_step is not TrialRunner._before_step else None
+        after_step = self._after_step if type(self)._after_step is not TrialRunner._after_step else None
         step_index = 0
         abort_requested = False
         while not machine.done:
             try:
-                reason = None if abort_requested else self._stop_reason()
-                if reason is not None:
-                    abort_requested = True
-                    machine.request_abort(reason)
+                log = self._sink()
+                if not abort_requested and (
+                    (interrupt is not None and interrupt.requested) or log.failure is not None
+                ):
+                    reason = self._stop_reason()
+                    if reason is not None:
+                        abort_requested = True
+                        machine.request_abort(reason)
                 clock.tick()
                 obs = self._observe()
-                log = self._sink()
-                log.tactile(clock.now_s(), obs.t_s, obs.finger_forces_n, obs.slip)
+                t_s = obs.t_s
+                log.tactile(t_s, t_s, obs.finger_forces_n, obs.slip)
                 if step_index % state_every == 0:
-                    log.gripper_state(obs.t_s, obs.gap_mm, machine.gap_command_mm)
-                    log.arm_state(obs.t_s, obs.height_mm)
-                reason = self._before_step(obs)
-                if reason is not None and not abort_requested:
-                    abort_requested = True
-                    machine.request_abort(reason)
+                    log.gripper_state(t_s, obs.gap_mm, machine.gap_command_mm)
+                    log.arm_state(t_s, obs.height_mm)
+                if before_step is not None:
+                    reason = before_step(obs)
+                    if reason is not None and not abort_requested:
+                        abort_requested = True
+                        machine.request_abort(reason)
                 for command in machine.step(obs):
-                    self._execute(command, obs.t_s)
-                self._log_events(machine)
-                self._after_step(obs, step_index)
-                if self.on_step is not None and step_index % self.display_every == 0:
-                    self.on_step(obs, machine)
+                    self._execute(command, t_s)
+                for event in machine.drain_events():
+                    log.event(event.t_s, event.kind, event.text, **event.fields)
+                if after_step is not None:
+                    after_step(obs, step_index)
+                if on_step is not None and step_index % display_every == 0:
+                    on_step(obs, machine)
                 step_index += 1
             except KeyboardInterrupt:
                 if abort_requested:

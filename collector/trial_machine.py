@@ -17,6 +17,7 @@ timeouts, the common states and the exit); :class:`TrialMachine` is the trial on
 from __future__ import annotations
 
 import enum
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar, Generic, TypeVar
 
@@ -113,6 +114,10 @@ class SetDown:
 ResultT = TypeVar("ResultT")
 
 
+def _no_handler(machine: Any, obs: Observation, dt_s: float) -> None:
+    """The handler of a state that has none (DONE: a machine that is done is not stepped)."""
+
+
 class MeasurementMachine(Generic[ResultT]):
     """What the trial and the grasp check share: a pure state machine that opens, zeroes, captures the pre-grasp
     image, does its own grasp and lift, and always leaves through lowering and releasing.
@@ -147,6 +152,11 @@ class MeasurementMachine(Generic[ResultT]):
         self.object_width_mm = object_width_mm
         self._timeouts_s = {state: params.timeout_s(state.value) for state in self.states}
         self.state: Any = None
+        # The current state's handler and timeout, and whether it is DONE, looked up once on entering it: an enum
+        # member's hash is a Python call, too dear to pay in dict lookups every control step.
+        self._handler: Callable[..., None] = _no_handler
+        self._state_timeout_s = 0.0
+        self._done = False
         self.events: list[Event] = []
         self._pending: list[Command] = []
         self._outcome: Any = None
@@ -164,7 +174,7 @@ class MeasurementMachine(Generic[ResultT]):
     @property
     def done(self) -> bool:
         """Whether the run has ended (the gripper is open again, or the exit could not continue)."""
-        return self.state is self.states.DONE
+        return self._done
 
     @property
     def result(self) -> ResultT:
@@ -193,8 +203,10 @@ class MeasurementMachine(Generic[ResultT]):
         raise NotImplementedError
 
     def drain_events(self) -> list[Event]:
-        """The events recorded since the last call."""
-        events, self.events = self.events, []
+        """The events recorded since the last call (read them, do not keep the list: an empty one is reused)."""
+        events = self.events
+        if events:
+            self.events = []
         return events
 
     def step(self, obs: Observation) -> list[Command]:
@@ -202,21 +214,27 @@ class MeasurementMachine(Generic[ResultT]):
         if self.state is None:
             self._t_start_s = self._t_prev_s = obs.t_s
             self._enter(self.states.OPENING, obs)
-        if self.done:
+        if self._done:
             return []
         self._observe(obs)
-        dt_s = max(0.0, obs.t_s - self._t_prev_s)
-        self._t_prev_s = obs.t_s
+        t_s = obs.t_s
+        dt_s = t_s - self._t_prev_s
+        if dt_s < 0.0:
+            dt_s = 0.0
+        self._t_prev_s = t_s
 
         if obs.device_fault is not None and self._outcome is None:
             self._fail(self.outcomes.DEVICE_FAULT, obs.device_fault, obs)
         elif self._abort_reason is not None and self._outcome is None:
             self._fail(self.outcomes.ABORTED, self._abort_reason, obs)
-        elif obs.t_s - self._t_state_s > self._timeout_s(self.state):
+        elif t_s - self._t_state_s > self._state_timeout_s:
             self._on_timeout(obs)
         else:
-            self._handlers[self.state](self, obs, dt_s)
-        commands, self._pending = self._pending, []
+            self._handler(self, obs, dt_s)
+        commands = self._pending
+        if not commands:
+            return commands  # nothing to send: the empty list is reused rather than built anew every step
+        self._pending = []
         return commands
 
     # -- what a subclass adds -------------------------------------------------------------------------------------
@@ -271,6 +289,9 @@ class MeasurementMachine(Generic[ResultT]):
         previous = self.state
         self.state = state
         self._t_state_s = obs.t_s
+        self._handler = self._handlers.get(state, _no_handler)
+        self._state_timeout_s = self._timeout_s(state)
+        self._done = state is self.states.DONE
         self._event(
             obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
             state_from=previous.value if previous else None, state_to=state.value,
@@ -341,7 +362,7 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
         self._contact_gap_mm: float | None = None
         self._peak_force_n = 0.0
         self._above_since_s: float | None = None
-        self._settle_samples: list[tuple[float, float]] = []
+        self._settle_samples: deque[tuple[float, float]] = deque()
         self._watch = GripWatch(params)
         self._tightening = tightening_rule(params)
         # The close settles at the start force; it never opens faster than it closes.
@@ -369,7 +390,8 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
         self._finish(obs, f"{self._reason}; then {reason}" if self._reason else reason)
 
     def _observe(self, obs: Observation) -> None:
-        self._peak_force_n = max(self._peak_force_n, obs.grasp_force_n)
+        if obs.grasp_force_n > self._peak_force_n:
+            self._peak_force_n = obs.grasp_force_n
 
     def _on_enter(self, state: State) -> None:
         self._above_since_s = None
@@ -460,11 +482,12 @@ class TrialMachine(MeasurementMachine["TrialResult"]):
         if self._check_grip(obs):
             return
         window_start_s = max(self._t_state_s, self._watch.last_slip_event_s)
-        self._settle_samples = [(t, f) for t, f in self._settle_samples if t >= window_start_s]
-        self._settle_samples.append((obs.t_s, obs.grasp_force_n))
+        samples = self._settle_samples  # in time order, and the window's start never goes back: drop from the left
+        while samples and samples[0][0] < window_start_s:
+            samples.popleft()
+        samples.append((obs.t_s, obs.grasp_force_n))
         if obs.t_s - window_start_s >= self.params.settle_time_s:
-            forces = [f for _, f in self._settle_samples]
-            self._force_n = sum(forces) / len(forces)
+            self._force_n = sum(f for _, f in samples) / len(samples)
             self._outcome = Outcome.MEASURED
             self._event(
                 obs, "outcome", f"trial force {self._force_n:.3f} N after {self._watch.slip_events} slip events",

@@ -91,13 +91,16 @@ class PhysicalObject:
         return self.upright_height_mm
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TactileReading:
     """One sample of both tactile fingers.
 
     finger_forces_n: the contact normal force on each finger (left, right), after zeroing.
     slip: whether the sensor sees the object slipping now.
     t_s: the device's timestamp of the sample (the rig clock where the device has none).
+
+    Read-only by contract, but not frozen: the control loop reads one every step, and a frozen dataclass costs
+    microseconds more to build.
     """
 
     finger_forces_n: tuple[float, float]
