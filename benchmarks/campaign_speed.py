@@ -5,9 +5,10 @@ Prints, measured in this run:
   protocol time, and their ratio, the real-time factor (aim: at least 40 on a quiet machine);
 - the same campaign in process (no start-up), in CPU time, against the CPU time its own `stepSimulation` calls
   took (the physics floor: stepping the same scene, in the same contacts, for the same number of steps): their
-  ratio is the stack's overhead (aim: at most 1.5). For reference, bare stepping of the scene at rest (object
-  between the open pads, no contact) is printed too; it understates the floor, since stepping in contact costs
-  more.
+  ratio is the stack's overhead (aim: at most 1.5). The CPU that timing each stepSimulation call costs (two clock
+  reads and a wrapper, about 3 us a step here, measured in the same run) is taken out of both. For reference, bare
+  stepping of the scene at rest (object between the open pads, no contact) is printed too; it understates the
+  floor, since stepping in contact costs more.
 
 Usage: python benchmarks/campaign_speed.py [--repeats N]
 """
@@ -22,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 from forcepool.collector.campaign import physical_object, run_campaign
 from forcepool.collector.params import ProtocolParams
@@ -46,30 +48,60 @@ def command_run(workdir: Path) -> tuple[float, float]:
     return wall_s, sum(t["protocol_time_s"] for t in out["trials"])
 
 
-def in_process_run(workdir: Path) -> tuple[float, float, int]:
-    """CPU time of the campaign in this process, the part of it spent in stepSimulation, and the step count (CPU,
-    not wall time: a shared machine's load swings the wall clock 2-4x)."""
-    obj = load_catalog().get(OBJECT_ID)
-    stepping_s = 0.0
-    step_simulation = pb.stepSimulation
+class TimedCalls:
+    """Wraps a function and adds up the CPU time spent inside it (CPU, not wall time: a shared machine's load swings
+    the wall clock 2-4x)."""
 
-    def timed_step(*args: object, **kwargs: object) -> object:
-        nonlocal stepping_s
+    def __init__(self, function: Callable[..., object]) -> None:
+        self.function = function
+        self.inside_s = 0.0
+        self.calls = 0
+
+    def __call__(self, *args: object, **kwargs: object) -> object:
+        self.calls += 1
         start_s = time.process_time()
-        result = step_simulation(*args, **kwargs)
-        stepping_s += time.process_time() - start_s
+        result = self.function(*args, **kwargs)
+        self.inside_s += time.process_time() - start_s
         return result
 
+
+def timing_cost_s(calls: int) -> tuple[float, float]:
+    """What the timing wrapper itself costs per call, measured here on a function that does nothing: the CPU it adds
+    outside the timed interval (charged to the stack) and inside it (charged to stepSimulation). Both are taken out
+    of the campaign's figures, so that the ratio is the stack's, not the benchmark's."""
+    def nothing(*args: object, **kwargs: object) -> None:
+        return None
+
+    timed = TimedCalls(nothing)
+    start_s = time.process_time()
+    for _ in range(calls):
+        timed(0)
+    wrapped_s = time.process_time() - start_s
+    start_s = time.process_time()
+    for _ in range(calls):
+        nothing(0)
+    bare_s = time.process_time() - start_s
+    return (wrapped_s - timed.inside_s - bare_s) / calls, timed.inside_s / calls
+
+
+def in_process_run(workdir: Path) -> tuple[float, float, int]:
+    """CPU time of the campaign in this process, the part of it spent in stepSimulation, and the step count, with
+    the timing wrapper's own cost taken out of both."""
+    obj = load_catalog().get(OBJECT_ID)
+    step_simulation = pb.stepSimulation
+    timed_step = TimedCalls(step_simulation)
     pb.stepSimulation = timed_step
     try:
         with open_rig("sim", seed=0) as rig:
             start_s = time.process_time()
             run_campaign(rig, obj, ProtocolParams(), Pool(workdir / "pool-inproc"), seed=0)
-            wall_s = time.process_time() - start_s
+            campaign_s = time.process_time() - start_s
             steps = round(rig.clock.now_s() / rig.clock.period_s)
     finally:
         pb.stepSimulation = step_simulation
-    return wall_s, stepping_s, steps
+    outside_s, inside_s = timing_cost_s(timed_step.calls)
+    stepping_s = timed_step.inside_s - timed_step.calls * inside_s
+    return campaign_s - timed_step.calls * (outside_s + inside_s), stepping_s, steps
 
 
 def bare_stepping(steps: int) -> float:

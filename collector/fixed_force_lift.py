@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from forcepool.collector.grip import ForceHold, GripWatch
@@ -148,7 +149,9 @@ class FixedForceLift(MeasurementMachine["LiftResult"]):
         self._ramp_step = 0
         self._reached_force_n: float | None = None
         self._hold_forces: list[float] = []
-        self._window: list[tuple[float, float]] = []
+        # The samples of the last force_confirm_s, their times and grasp forces (the sustained peak's window).
+        self._window_times_s: deque[float] = deque()
+        self._window_forces_n: deque[float] = deque()
         self._peak_n = 0.0
         self._sustained_peak_n = 0.0
         self._held_s = 0.0
@@ -318,14 +321,20 @@ class FixedForceLift(MeasurementMachine["LiftResult"]):
         return False
 
     def _track_peak(self, obs: Observation) -> None:
-        force_n = obs.grasp_force_n
-        self._peak_n = max(self._peak_n, force_n)
-        window = self._window
-        window.append((obs.t_s, force_n))
-        while window and obs.t_s - window[0][0] > self.params.force_confirm_s:
-            window.pop(0)
-        if window and obs.t_s - window[0][0] >= self.params.force_confirm_s * 0.999:
-            self._sustained_peak_n = max(self._sustained_peak_n, min(f for _, f in window))
+        t_s, force_n = obs.t_s, obs.grasp_force_n
+        if force_n > self._peak_n:
+            self._peak_n = force_n
+        confirm_s = self.params.force_confirm_s
+        times_s, forces_n = self._window_times_s, self._window_forces_n
+        times_s.append(t_s)
+        forces_n.append(force_n)
+        while times_s and t_s - times_s[0] > confirm_s:
+            times_s.popleft()
+            forces_n.popleft()
+        if times_s and t_s - times_s[0] >= confirm_s * 0.999:
+            sustained_n = min(forces_n)
+            if sustained_n > self._sustained_peak_n:
+                self._sustained_peak_n = sustained_n
 
     def _finish(self, obs: Observation, reason: str | None) -> None:
         self._reason = reason
