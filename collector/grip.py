@@ -13,24 +13,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
 from forcepool.collector.machine_io import Observation
 from forcepool.collector.params import ForceHoldSettings, ProtocolParams
-
-
-@dataclass
-class _Timer:
-    since_s: float | None = None
-
-    def hold(self, condition: bool, t_s: float) -> float:
-        """How long condition has been true, up to t_s (0 when it is false now)."""
-        if not condition:
-            self.since_s = None
-            return 0.0
-        if self.since_s is None:
-            self.since_s = t_s
-        return t_s - self.since_s
 
 
 class GripWatch:
@@ -48,23 +33,30 @@ class GripWatch:
         self.params = params
         self.slip_events = 0
         self.last_slip_event_s = -math.inf
-        self._over = _Timer()
-        self._low = _Timer()
+        # When the grasp force went over the limit, and under the drop threshold, in the spell that lasts now (None:
+        # not now). Every sample is seen, so a sample back on the right side starts the confirmation again.
+        self._over_since_s: float | None = None
+        self._low_since_s: float | None = None
 
     def over_limit(self, obs: Observation) -> bool:
         """Whether the grasp force has now been over the force limit for force_confirm_s."""
         p = self.params
-        over = obs.grasp_force_n > p.force_limit_n
-        # The timer sees every sample, so that a dip under the limit starts the confirmation again.
-        over_s = self._over.hold(over, obs.t_s)
-        return over and over_s >= p.force_confirm_s
+        if not obs.grasp_force_n > p.force_limit_n:
+            self._over_since_s = None
+            return False
+        if self._over_since_s is None:
+            self._over_since_s = obs.t_s
+        return obs.t_s - self._over_since_s >= p.force_confirm_s
 
     def dropped(self, obs: Observation, reference_force_n: float) -> bool:
         """Whether the grasp force has now been below drop_force_fraction x reference_force_n for drop_confirm_s."""
         p = self.params
-        lost = obs.grasp_force_n < p.drop_force_fraction * reference_force_n
-        lost_s = self._low.hold(lost, obs.t_s)
-        return lost and lost_s >= p.drop_confirm_s
+        if not obs.grasp_force_n < p.drop_force_fraction * reference_force_n:
+            self._low_since_s = None
+            return False
+        if self._low_since_s is None:
+            self._low_since_s = obs.t_s
+        return obs.t_s - self._low_since_s >= p.drop_confirm_s
 
     def new_slip(self, obs: Observation) -> bool:
         """Whether a new slip event starts with this sample (counted in slip_events)."""
@@ -76,12 +68,12 @@ class GripWatch:
 
     def new_lift(self) -> None:
         """A new lift starts: forget a low force seen so far, and the last slip event's time."""
-        self._low.since_s = None
+        self._low_since_s = None
         self.last_slip_event_s = -math.inf
 
     def reset_limit(self) -> None:
         """Forget a high force seen so far (after loosening from it)."""
-        self._over.since_s = None
+        self._over_since_s = None
 
 
 class ForceHold:

@@ -175,7 +175,9 @@ class TrialRunner:
         abort_requested = False
         while not machine.done:
             try:
-                log = self._sink()
+                log = self.log
+                if log is None:
+                    log = self._sink()  # raises: a run needs its log
                 if not abort_requested and (
                     (interrupt is not None and interrupt.requested) or log.failure is not None
                 ):

@@ -405,9 +405,8 @@ class SimWorld:
         f_left = cap if f_left > cap else (-cap if f_left < -cap else f_left)
         f_right = cap if f_right > cap else (-cap if f_right < -cap else f_right)
         # Bullet clears joint torques after every step, so the springs must be applied every step.
-        pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=(f_left, f_right),
-                                     physicsClientId=c)
-        self.pad_drive_forces_n = (f_left, f_right)
+        forces_n = self.pad_drive_forces_n = (f_left, f_right)
+        pb.setJointMotorControlArray(g, _PAD_JOINTS, pb.TORQUE_CONTROL, forces=forces_n, physicsClientId=c)
         if self._arm_goal_m is not None or self._arm_ref_vel_m_s != 0.0 or self._arm_cmd_vel_m_s != 0.0 \
                 or abs(self._arm_ref_m - self._q_carriage) > _ARM_DEADBAND_M:
             vel_cmd = self._advance_arm_reference()
