@@ -32,6 +32,7 @@ are re-exported here).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -383,16 +384,27 @@ def leaves_directory(directory: str | Path, relative: str) -> bool:
     """Whether the stored path ``relative`` leads out of ``directory``. A plain relative path with no ``..`` and no
     link on the way stays inside by construction (one lstat per part, not a realpath of the whole absolute path,
     which at 10,000 sessions was the dearest part of reading a pool); anything else is resolved and compared."""
-    parts = [part for part in relative.replace(os.altsep or os.sep, os.sep).split(os.sep) if part not in ("", ".")]
-    if not os.path.isabs(relative) and ".." not in parts:
+    parts = _plain_parts(relative)
+    if parts is not None:
         current = str(directory)
         for part in parts:
             current = f"{current}{os.sep}{part}"  # not os.path.join: a tenth of the cost, parts are plain names
-            if os.path.islink(current):
-                break
+            try:
+                if stat.S_ISLNK(os.lstat(current).st_mode):
+                    break
+            except (OSError, ValueError):  # nothing there (nor, then, further on): no link on the way
+                return False
         else:
             return False
     return not Path(directory, relative).resolve().is_relative_to(Path(directory).resolve())
+
+
+@functools.lru_cache(maxsize=1024)
+def _plain_parts(relative: str) -> tuple[str, ...] | None:
+    """The parts of a stored relative path, or None when it is absolute or has a ``..`` (cached: a pool's sessions
+    share a handful of image paths)."""
+    parts = tuple(part for part in relative.replace(os.altsep or os.sep, os.sep).split(os.sep) if part not in ("", "."))
+    return None if os.path.isabs(relative) or ".." in parts else parts
 
 
 def _read_session_bytes(path: Path) -> bytes:

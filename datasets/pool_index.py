@@ -1,28 +1,29 @@
 """The table fields of every committed session, kept in a derived index so that the table's readers (`pool list`,
 export, report, evaluate) do not parse and validate 10,000 session files on every call.
 
-The index, ``<pool>/.index/table-fields-v1.json``, maps each session directory (relative to the pool) to a digest
-of its session.json's bytes and the fields the pool table takes from it (:class:`TableFields`), as they were when
-that file was last read and validated in full. A reader reads each session.json's bytes and hashes them (no JSON
-parse, no validation) and uses the stored fields when the digest matches; every other session is read and
-validated in full, as :meth:`forcepool.datasets.pool.Pool.sessions` does, and the index is rewritten.
+The index, ``<pool>/.index/table-fields-v2.json``, holds for each object its sessions directory's key, its session
+ids, and each session's session.json key and the fields the pool table takes from it (:class:`TableFields`), as
+they were when that file was last read and validated in full. A key is a file's or directory's (inode, size,
+modification and status-change times, link count): a reader stats each sessions directory and session.json and
+uses the stored fields where the keys match; every other session is read and validated in full, as
+:meth:`forcepool.datasets.pool.Pool.sessions` does, and the index is rewritten.
 
-The index holds nothing the sessions do not. It is content-addressed, so timestamps (a copy, a restore, a file
-rewritten within the file system's clock tick) cannot make it stale; a missing, unreadable or corrupt index costs
-one full read, never a wrong row. The image path a row exposes is checked to stay inside its session directory on
-every read, cached or not. A pool that cannot be written to (a read-only copy) is read in full each time.
-``collect pool check`` never uses the index.
+The index holds nothing the sessions do not. It is stored in columns (one JSON list per field, which parses about
+four times faster than an object per session), after the SHA-256 of those bytes: a missing, unreadable, damaged or
+differently laid out index costs one full read, never a wrong row. The image path a row exposes is checked to stay
+inside its session directory on every read, cached or not. A pool that cannot be written to (a read-only copy) is
+read in full each time. ``collect pool check`` never uses the index.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
 import time
-from dataclasses import astuple, dataclass
-from dataclasses import fields as dataclass_fields
 from pathlib import Path
+from typing import NamedTuple
 
 from forcepool.datasets.pool import Pool, SessionRecord, leaves_directory
 from forcepool.datasets.pool_files import OBJECTS_DIR, SESSION_FILE, SESSIONS_DIR, write_atomically
@@ -34,16 +35,16 @@ __all__ = ["INDEX_FILE", "TableFields", "table_fields_by_object"]
 logger = logging.getLogger(__name__)
 
 #: Where the index lives, relative to the pool root. The version is in the name: another layout is another file.
-INDEX_FILE = Path(".index") / "table-fields-v1.json"
+INDEX_FILE = Path(".index") / "table-fields-v2.json"
+#: The layouts before it, removed when the index is written (nothing reads them any more).
+_OLD_INDEX_FILES = (Path(".index") / "table-fields-v1.json",)
 
 
-@dataclass(frozen=True)
-class TableFields:
+class TableFields(NamedTuple):
     """What the pool table needs of one session: its status and F* (N), whether lifts verify it, the object
     snapshot's name, category, mass (g) and description, the image path (relative to the session directory, or
     None), the trials' forces (N), the source and the start and end times (ISO 8601 UTC), and the mass weighed on
-    the arm (g; None where it was not). An index stored before that last field has another layout: it is read in
-    full, and rewritten."""
+    the arm (g; None where it was not). An index stored with other fields is read in full, and rewritten."""
 
     session_id: str
     status: str
@@ -79,6 +80,9 @@ class TableFields:
                    mass_g_measured=data.mass_g_measured)
 
 
+#: The fields stored as columns of their own (the session ids are a column already).
+_COLUMNS = TableFields._fields[1:]
+
 #: A file or directory as last seen: (inode, size, modification ns, status-change ns, link count). The status-change
 #: time is set by the kernel on every change and cannot be set back by copying tools (cp -p, rsync -a, touch),
 #: and a directory's link count changes with its subdirectories, so an unchanged key means unchanged contents.
@@ -99,57 +103,73 @@ def _key(path: str) -> FileKey | None:
     return (st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_nlink)
 
 
-@dataclass
-class _ObjectEntry:
-    """What the index knows of one object: its sessions directory's key and listing, and each session's
-    session.json key and table fields. Keys recorded too close to their scan are kept as None (not trusted)."""
+class _ObjectEntry(NamedTuple):
+    """What the index knows of one object: its sessions directory's key and listing, and each listed session's
+    session.json key and table fields, in the listing's order. Keys recorded too close to their scan are kept as
+    None (not trusted)."""
 
     directory_key: FileKey | None
     session_ids: list[str]
-    sessions: dict[str, tuple[FileKey | None, TableFields]]
+    file_keys: list[FileKey | None]
+    fields: list[TableFields]
 
 
 def _trusted(key: FileKey | None, scan_started_ns: int) -> FileKey | None:
     return key if key is not None and key[3] < scan_started_ns - RACY_MARGIN_NS else None
 
 
-_FIELD_COUNT = len(dataclass_fields(TableFields))
-
-
-def _stored_fields(session_id: str, values: object) -> TableFields:
-    """A session's fields as the index stores them (a list in field order), checked enough that an index of
-    another layout is refused rather than read as rows."""
-    if not isinstance(values, list) or len(values) != _FIELD_COUNT or values[0] != session_id:
-        raise ValueError(f"session {session_id}: not this index's layout")
-    return TableFields(*values)
+def _as_key(stored: list[int] | None) -> FileKey | None:
+    return None if stored is None else (stored[0], stored[1], stored[2], stored[3], stored[4])
 
 
 def _read_index(path: Path) -> dict[str, _ObjectEntry]:
-    """The stored index, or an empty one when it is missing or unreadable (logged: it only costs a full read)."""
+    """The stored index, or an empty one when it is missing, unreadable, damaged or of another layout (logged: it
+    only costs a full read)."""
     try:
-        stored = json.loads(path.read_bytes())
-        return {object_id: _ObjectEntry(
-            directory_key=None if entry["key"] is None else tuple(entry["key"]),
-            session_ids=list(entry["ids"]),
-            sessions={sid: (None if key is None else tuple(key), _stored_fields(sid, values))
-                      for sid, (key, values) in entry["sessions"].items()})
-            for object_id, entry in stored["objects"].items()}
+        data = path.read_bytes()
+        digest, body = data[:64], data[65:]
+        if data[64:65] != b"\n" or hashlib.sha256(body).hexdigest().encode() != digest:
+            raise ValueError("its checksum does not match its contents")
+        stored = json.loads(body)
+        columns = stored["fields"]
+        if tuple(columns) != _COLUMNS:
+            raise ValueError("not this index's fields")
+        session_ids = stored["session_ids"]
+        fields = list(map(TableFields, session_ids, *columns.values()))
+        file_keys = list(map(_as_key, stored["file_keys"]))
+        if not len(fields) == len(file_keys) == len(session_ids) == sum(stored["session_counts"]):
+            raise ValueError("its columns differ in length")
+        entries = {}
+        start = 0
+        for object_id, directory_key, count in zip(stored["objects"], stored["directory_keys"],
+                                                   stored["session_counts"], strict=True):
+            end = start + count
+            entries[object_id] = _ObjectEntry(_as_key(directory_key), session_ids[start:end], file_keys[start:end],
+                                              fields[start:end])
+            start = end
+        return entries
     except FileNotFoundError:
         return {}
-    except (OSError, ValueError, TypeError, KeyError) as exc:
+    except (OSError, ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
         logger.info("%s: index unreadable (%s); reading every session in full", path, exc)
         return {}
 
 
 def _write_index(path: Path, entries: dict[str, _ObjectEntry]) -> None:
     """Store the index; a pool that cannot be written to keeps reading in full (logged, never an error)."""
-    text = json.dumps({"objects": {
-        object_id: {"key": entry.directory_key, "ids": entry.session_ids,
-                    "sessions": {sid: [key, astuple(fields)] for sid, (key, fields) in entry.sessions.items()}}
-        for object_id, entry in entries.items()}}, separators=(",", ":"))
+    every_field = [fields for entry in entries.values() for fields in entry.fields]
+    by_column = list(zip(*every_field, strict=True)) if every_field else [()] * len(TableFields._fields)
+    body = json.dumps({
+        "objects": list(entries), "directory_keys": [entry.directory_key for entry in entries.values()],
+        "session_counts": [len(entry.session_ids) for entry in entries.values()],
+        "session_ids": list(by_column[0]), "file_keys": [key for entry in entries.values() for key in entry.file_keys],
+        "fields": {name: list(column) for name, column in zip(_COLUMNS, by_column[1:], strict=True)},
+    }, separators=(",", ":"))
     try:
         path.parent.mkdir(exist_ok=True)
-        write_atomically(path, text)
+        write_atomically(path, f"{hashlib.sha256(body.encode()).hexdigest()}\n{body}")
+        for old in _OLD_INDEX_FILES:
+            (path.parent.parent / old).unlink(missing_ok=True)
     except OSError as exc:
         logger.info("%s: index not written (%s); the next read is a full one again", path, exc)
 
@@ -163,34 +183,38 @@ def _object_entry(pool: Pool, object_id: str, known: _ObjectEntry | None,
     directory_key = _key(sessions_dir)
     if known is not None and directory_key is not None and known.directory_key == directory_key:
         if all(key is not None and key == _key(f"{sessions_dir}{os.sep}{session_id}{os.sep}{SESSION_FILE}")
-               for session_id, (key, _fields) in known.sessions.items()):
-            _check_images(known, sessions_dir)
+               for session_id, key in zip(known.session_ids, known.file_keys, strict=True)):
+            _check_images(known.fields, sessions_dir)
             return known, False  # the common case: nothing changed, nothing built
         session_ids = known.session_ids
     else:
         session_ids = pool.listed_session_ids(object_id) if directory_key is not None else []
-    sessions = {}
+    cached = {} if known is None else dict(zip(known.session_ids, zip(known.file_keys, known.fields, strict=True),
+                                               strict=True))
+    file_keys: list[FileKey | None] = []
+    fields: list[TableFields] = []
     for session_id in session_ids:
         directory = f"{sessions_dir}{os.sep}{session_id}"
         file_key = _key(f"{directory}{os.sep}{SESSION_FILE}")
-        cached = known.sessions.get(session_id) if known is not None else None
-        if cached is not None and file_key is not None and cached[0] == file_key:
-            fields = cached[1]
+        stored_key, stored_fields = cached.get(session_id, (None, None))
+        if stored_fields is not None and file_key is not None and stored_key == file_key:
+            fields.append(stored_fields)
         else:
-            fields = TableFields.of(pool.load_session(object_id, Path(directory)))
-        sessions[session_id] = (_trusted(file_key, scan_started_ns), fields)
-    entry = _ObjectEntry(_trusted(directory_key, scan_started_ns), session_ids, sessions)
-    _check_images(entry, sessions_dir)
+            fields.append(TableFields.of(pool.load_session(object_id, Path(directory))))
+        file_keys.append(_trusted(file_key, scan_started_ns))
+    entry = _ObjectEntry(_trusted(directory_key, scan_started_ns), list(session_ids), file_keys, fields)
+    _check_images(entry.fields, sessions_dir)
     return entry, entry != known
 
 
-def _check_images(entry: _ObjectEntry, sessions_dir: str) -> None:
+def _check_images(fields: list[TableFields], sessions_dir: str) -> None:
     """PoolError when a row's image path now leads out of its session (a link put there after it was indexed)."""
-    for session_id, (_key_now, fields) in entry.sessions.items():
-        directory = f"{sessions_dir}{os.sep}{session_id}"
-        if fields.image is not None and leaves_directory(directory, fields.image):
-            raise PoolError(f"{directory}{os.sep}{SESSION_FILE}: image = {fields.image!r}: leads out of the "
-                            "session directory")
+    for session in fields:
+        if session.image is not None:
+            directory = f"{sessions_dir}{os.sep}{session.session_id}"
+            if leaves_directory(directory, session.image):
+                raise PoolError(f"{directory}{os.sep}{SESSION_FILE}: image = {session.image!r}: leads out of the "
+                                "session directory")
 
 
 def table_fields_by_object(pool: Pool) -> dict[str, list[TableFields]]:
@@ -209,7 +233,7 @@ def table_fields_by_object(pool: Pool) -> dict[str, list[TableFields]]:
         _write_index(index_path, current)
     by_object = {}
     for object_id, entry in current.items():
-        fields = [entry.sessions[sid][1] for sid in entry.session_ids if sid not in hidden]
+        fields = [session for session in entry.fields if session.session_id not in hidden]
         if fields:
             by_object[object_id] = fields
     return by_object

@@ -9,6 +9,7 @@ Exit codes (also in the README and `collect --help`):
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Collection, Mapping, Sequence
 from typing import Any, Callable, Literal, Optional, TypeVar
 
@@ -57,7 +58,7 @@ def print_table(title: str, cells: Mapping[str, Sequence[str]], *, numeric: Coll
     rows. The columns named in never_cut (the ids the user types back) are never cut or wrapped, at any width; in
     plain columns nothing is. The numeric columns are right-aligned."""
     count = len(next(iter(cells.values()), ()))
-    if out_console.is_terminal and count <= RICH_TABLE_MAX_ROWS:
+    if count <= RICH_TABLE_MAX_ROWS and out_console.is_terminal:
         from rich import box
         from rich.table import Table
 
@@ -80,10 +81,9 @@ def print_table(title: str, cells: Mapping[str, Sequence[str]], *, numeric: Coll
 
 def plain_columns(cells: Mapping[str, Sequence[str]], numeric: Collection[str] = ()) -> str:
     """Columns of text under their headers, two spaces apart, the numeric ones right-aligned, nothing cut."""
-    widths = {header: max(len(header), *(len(cell) for cell in column)) for header, column in cells.items()}
-
-    def line(values: Sequence[str]) -> str:
-        return "  ".join(value.rjust(widths[h]) if h in numeric else value.ljust(widths[h])
-                         for h, value in zip(cells, values, strict=True)).rstrip()
-
-    return "\n".join([line(list(cells)), *(line(list(row)) for row in zip(*cells.values(), strict=True))])
+    padded = []
+    for header, column in cells.items():  # a column at a time: at 10,000 rows, a cell at a time cost 0.1 s
+        width = max(len(header), max(map(len, column), default=0))
+        pad = str.rjust if header in numeric else str.ljust
+        padded.append([pad(header, width), *map(pad, column, itertools.repeat(width, len(column)))])
+    return "\n".join("  ".join(line).rstrip() for line in zip(*padded, strict=True))

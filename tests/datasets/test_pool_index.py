@@ -3,6 +3,7 @@ files do not, whatever happens to the files or to the index between two reads.""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -78,30 +79,56 @@ def test_a_session_added_or_removed_shows_at_once(helpers: SimpleNamespace, tmp_
     assert list(table["id"]) == ["egg"] and list(table["n_sessions"]) == [1]
 
 
-@pytest.mark.parametrize("damage", ["garbage", "other layout", "truncated", "a directory"])
+def _with_checksum(body: str) -> str:
+    """An index file's text for body, with the checksum the index writes before it."""
+    return f"{hashlib.sha256(body.encode()).hexdigest()}\n{body}"
+
+
+@pytest.mark.parametrize("damage", ["garbage", "a value changed", "other layout", "columns of unequal length",
+                                    "truncated", "a directory"])
 def test_a_damaged_index_costs_a_full_read_never_a_wrong_row(helpers: SimpleNamespace, tmp_path: Path,
                                                              trust_every_key: None, damage: str) -> None:
     pool = Pool(tmp_path)
     helpers.measure(pool, "egg")
+    helpers.measure(pool, "mustard")
     expected = load_pool_table(tmp_path).to_dict(orient="records")
     index = tmp_path / INDEX_FILE
-    stored = json.loads(index.read_text())
+    stored = index.read_text()
+    checksum, body = stored.split("\n", 1)
+    assert hashlib.sha256(body.encode()).hexdigest() == checksum
+    columns = json.loads(body)
     if damage == "garbage":
         index.write_bytes(b"\x00\xff not json")
-    elif damage == "other layout":  # the fields as a mapping: the same number of entries, none of them right
-        damaged = json.loads(index.read_text())
-        entry = damaged["objects"]["egg"]
-        for session_id, (key, values) in entry["sessions"].items():
-            entry["sessions"][session_id] = [key, {f"field_{i}": v for i, v in enumerate(values)}]
-        index.write_text(json.dumps(damaged))
+    elif damage == "a value changed":  # valid JSON of the right layout, one F* off: only the checksum tells
+        assert columns["fields"]["f_star_n"][0] != 7.5
+        columns["fields"]["f_star_n"][0] = 7.5
+        index.write_text(f"{checksum}\n{json.dumps(columns)}")
+    elif damage == "other layout":  # the right checksum, the fields as a mapping per session instead of columns
+        columns["fields"] = [dict(zip(columns["fields"], values, strict=True))
+                             for values in zip(*columns["fields"].values(), strict=True)]
+        index.write_text(_with_checksum(json.dumps(columns)))
+    elif damage == "columns of unequal length":  # the right checksum, one session's F* missing
+        columns["fields"]["f_star_n"].pop()
+        index.write_text(_with_checksum(json.dumps(columns)))
     elif damage == "truncated":
-        index.write_text(index.read_text()[: len(index.read_text()) // 2])
+        index.write_text(stored[: len(stored) // 2])
     else:
         index.unlink()
         index.mkdir()
     assert load_pool_table(tmp_path).to_dict(orient="records") == expected
     if damage != "a directory":
-        assert json.loads(index.read_text()) == stored  # rewritten whole
+        assert index.read_text() == stored  # rewritten whole
+
+
+def test_an_index_of_the_old_layout_is_replaced(helpers: SimpleNamespace, tmp_path: Path,
+                                                trust_every_key: None) -> None:
+    pool = Pool(tmp_path)
+    helpers.measure(pool, "egg")
+    old = tmp_path / ".index" / "table-fields-v1.json"
+    old.parent.mkdir()
+    old.write_text('{"objects": {}}')  # what it says is never read: the name is the layout
+    assert list(load_pool_table(tmp_path)["id"]) == ["egg"]
+    assert (tmp_path / INDEX_FILE).is_file() and not old.exists()
 
 
 def test_a_corrupt_session_is_still_an_error_after_indexing(helpers: SimpleNamespace, tmp_path: Path,
@@ -135,3 +162,20 @@ def test_unfinished_batch_sessions_stay_hidden(helpers: SimpleNamespace, tmp_pat
     monkeypatch.setattr(Pool, "unfinished_batch_sessions", lambda self: {final.name})
     assert table_fields_by_object(pool) == {}
     assert load_pool_table(tmp_path).empty
+
+
+def test_an_unchanged_pool_is_read_from_the_index_alone(helpers: SimpleNamespace, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch,
+                                                        trust_every_key: None) -> None:
+    pool = Pool(tmp_path)
+    for object_id in ("egg", "mustard"):
+        helpers.measure(pool, object_id)
+    first = table_fields_by_object(pool)
+    written = (tmp_path / INDEX_FILE).stat().st_mtime_ns
+
+    def no_full_read(*_args: object) -> None:
+        raise AssertionError("a session was read in full")
+
+    monkeypatch.setattr(Pool, "load_session", no_full_read)
+    assert table_fields_by_object(pool) == first
+    assert (tmp_path / INDEX_FILE).stat().st_mtime_ns == written  # nothing changed, nothing rewritten
