@@ -28,6 +28,16 @@ def reflow(text: str) -> str:
     return "\n\n".join(" ".join(paragraph.split()) for paragraph in text.strip().split("\n\n"))
 
 
+def _as_written(text: str) -> str:
+    """text escaped for rich, so that it shows as written. rich's escape changes only a '[' or a trailing backslash:
+    text with neither is returned as it is, without importing rich (which every command's start would pay)."""
+    if "[" not in text and not text.endswith("\\"):
+        return text
+    from rich.markup import escape
+
+    return escape(text)
+
+
 def tidy_help(command: Any, ctx: Any) -> Any:
     """A command (and its subcommands) with its help tidied, returned.
 
@@ -40,13 +50,11 @@ def tidy_help(command: Any, ctx: Any) -> Any:
     The command is typer's (whose click may be its own vendored copy), so its parts are told apart by what they
     have, not by click's classes.
     """
-    from rich.markup import escape
-
     if command.help:
-        command.help = escape(reflow(command.help))
+        command.help = _as_written(reflow(command.help))
     for param in command.get_params(ctx):  # with --help, which click makes (and keeps) apart from the others
         if getattr(param, "help", None):
-            param.help = escape(reflow(param.help))
+            param.help = _as_written(reflow(param.help))
         if param.param_type_name == "option" and param.metavar is None and param.is_flag:
             param.metavar = ""
         elif (param.multiple or param.nargs != 1) and hasattr(param, "display_type_rich"):

@@ -6,16 +6,14 @@ from pathlib import Path
 
 import typer
 
+import forcepool.collector.cli.support as support
 from forcepool.collector.cli.exit_codes import EXIT_OK
 from forcepool.collector.cli.options import JsonOption, PoolOption, print_json
-from forcepool.collector.cli.support import err_console, exits_cleanly, out_console, print_table
+from forcepool.collector.cli.support import exits_cleanly, print_table
 from forcepool.datasets.catalog import did_you_mean
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.pool_table import pool_table_rows
 from forcepool.protocols.errors import ConfigurationError
-
-_err = err_console
-_out = out_console
 
 
 @exits_cleanly
@@ -24,7 +22,7 @@ def pool_list(pool: Path = PoolOption, json_output: bool = JsonOption) -> int:
     rows = pool_table_rows(pool)
     unfinished = Pool(pool).incomplete_sessions()
     if unfinished:
-        _err.print(
+        support.err_console.print(
             f"note: {len(unfinished)} unfinished session(s) in {pool / '.staging'}, left by campaigns that did not end "
             "(their files are kept there, never listed)",
             markup=False,
@@ -53,6 +51,7 @@ def pool_show(
     json_output: bool = JsonOption,
 ) -> int:
     """Show every session of one object, oldest first, with its trials."""
+    out = support.out_console
     sessions = Pool(pool).sessions(object_id)
     if not sessions:
         hint = did_you_mean(object_id, Pool(pool).object_ids())  # the same "did you mean" as run and describe
@@ -67,25 +66,25 @@ def pool_show(
         protocol_n = s.data.f_star_protocol_n
         if protocol_n is not None and protocol_n != s.f_star_n:
             f_star += f", protocol {protocol_n:.2f} N"
-        _out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
+        out.print(f"[bold]{s.session_id}[/]  {s.status}  F* {f_star}  source {s.source}  {s.started_at}")
         if s.data.failure_reason:
-            _out.print(f"  reason: {s.data.failure_reason}", markup=False)
+            out.print(f"  reason: {s.data.failure_reason}", markup=False)
         if s.data.mass_resolution_g is not None:
             weighed = f"{s.data.mass_g_measured:.1f} g" if s.data.mass_g_measured is not None \
                 else f"below the {s.data.mass_resolution_g:.1f} g resolution"
             catalog_g = s.object.get("mass_g")
             catalog = "in no catalog" if catalog_g is None else f"catalog {catalog_g} g"
-            _out.print(f"  mass: weighed {weighed}, {catalog}", markup=False)
+            out.print(f"  mass: weighed {weighed}, {catalog}", markup=False)
         if s.data.width_mm_measured is not None:
-            _out.print(f"  width: {s.data.width_mm_measured:.1f} mm at contact", markup=False)
+            out.print(f"  width: {s.data.width_mm_measured:.1f} mm at contact", markup=False)
         for t in s.trials:
             force = f"{t.force_n:.3f} N" if t.force_n is not None else "-"
             log = t.log_path.relative_to(s.dir)
-            _out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
+            out.print(f"  trial {t.index}: {t.status}  {force}  slips {t.slip_events}  {log}", markup=False)
         for lift in s.data.verification.lifts if s.data.verification else []:
             role = f"  ({lift.evidence.replace('_', ' ')})" if lift.evidence else ""
-            _out.print(f"  verification lift {lift.index}: {lift.outcome} at {lift.target_force_n:.2f} N  "
-                       f"{lift.log}{role}", markup=False)
-        _out.print(f"  in {s.dir}", markup=False)
+            out.print(f"  verification lift {lift.index}: {lift.outcome} at {lift.target_force_n:.2f} N  "
+                      f"{lift.log}{role}", markup=False)
+        out.print(f"  in {s.dir}", markup=False)
     return EXIT_OK
 

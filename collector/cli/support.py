@@ -11,21 +11,34 @@ from __future__ import annotations
 import functools
 import itertools
 from collections.abc import Collection, Mapping, Sequence
-from typing import Any, Callable, Literal, Optional, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Literal, Optional, TypeVar
 
 import typer
-from rich.console import Console
 
 from forcepool.collector.cli.exit_codes import EXIT_INTERRUPTED, EXIT_OK
 from forcepool.protocols.errors import ForcepoolError
 
-err_console = Console(stderr=True, soft_wrap=True)
-out_console = Console(soft_wrap=True)
+if TYPE_CHECKING:
+    from rich.console import Console
 
 #: Past this many rows a table prints plain columns even on a terminal: rich lays out about 2,000 rows a second.
 RICH_TABLE_MAX_ROWS = 200
 
 _Command = TypeVar("_Command", bound=Callable[..., Optional[int]])
+
+
+@functools.cache
+def _console(stderr: bool) -> Console:
+    from rich.console import Console  # 40 ms of imports, which a command printing plain text never pays
+
+    return Console(stderr=stderr, soft_wrap=True)
+
+
+def __getattr__(name: str) -> Console:
+    """``err_console`` and ``out_console``, the rich consoles on stderr and stdout, made when first used."""
+    if name in ("err_console", "out_console"):
+        return _console(stderr=name == "err_console")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def error_line(error: ForcepoolError) -> str:
@@ -42,10 +55,10 @@ def exits_cleanly(command: _Command) -> _Command:
         try:
             code = command(*args, **kwargs)
         except ForcepoolError as error:
-            err_console.print(error_line(error), markup=False, highlight=False)
+            _console(stderr=True).print(error_line(error), markup=False, highlight=False)
             raise typer.Exit(error.exit_code) from None
         except KeyboardInterrupt:
-            err_console.print("interrupted; what was recorded so far is kept")
+            _console(stderr=True).print("interrupted; what was recorded so far is kept")
             raise typer.Exit(EXIT_INTERRUPTED) from None
         raise typer.Exit(code or EXIT_OK)
 
@@ -58,7 +71,7 @@ def print_table(title: str, cells: Mapping[str, Sequence[str]], *, numeric: Coll
     rows. The columns named in never_cut (the ids the user types back) are never cut or wrapped, at any width; in
     plain columns nothing is. The numeric columns are right-aligned."""
     count = len(next(iter(cells.values()), ()))
-    if count <= RICH_TABLE_MAX_ROWS and out_console.is_terminal:
+    if count <= RICH_TABLE_MAX_ROWS and _console(stderr=False).is_terminal:
         from rich import box
         from rich.table import Table
 
@@ -72,7 +85,7 @@ def print_table(title: str, cells: Mapping[str, Sequence[str]], *, numeric: Coll
                 table.add_column(column, justify=justify)
         for row in zip(*cells.values(), strict=True):
             table.add_row(*row)
-        out_console.print(table)
+        _console(stderr=False).print(table)
     else:  # a pipe, or too many rows for rich (about half a millisecond a row): plain columns, nothing cut
         print(title)
         if count:
