@@ -17,11 +17,14 @@ read in full each time. ``collect pool check`` never uses the index.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import hashlib
 import json
 import logging
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import NamedTuple
 
@@ -184,8 +187,10 @@ def _object_entry(pool: Pool, object_id: str, known: _ObjectEntry | None,
     sessions_dir = f"{pool.root}{os.sep}{OBJECTS_DIR}{os.sep}{object_id}{os.sep}{SESSIONS_DIR}"
     directory_key = _key(sessions_dir)
     if known is not None and directory_key is not None and known.directory_key == directory_key:
-        if all(key is not None and key == _key(f"{sessions_dir}{os.sep}{session_id}{os.sep}{SESSION_FILE}")
-               for session_id, key in zip(known.session_ids, known.file_keys, strict=True)):
+        for session_id, key in zip(known.session_ids, known.file_keys, strict=True):
+            if key is None or key != _key(f"{sessions_dir}{os.sep}{session_id}{os.sep}{SESSION_FILE}"):
+                break
+        else:
             _check_images(known.fields, sessions_dir)
             return known, False  # the common case: nothing changed, nothing built
         session_ids = known.session_ids
@@ -222,6 +227,24 @@ def _check_images(fields: list[TableFields], sessions_dir: str) -> None:
 def table_fields_by_object(pool: Pool) -> dict[str, list[TableFields]]:
     """Every committed session's table fields, by object id (sorted), oldest first within each object; sessions
     of unfinished batches hidden. A corrupt session is a PoolError naming its file, as for a full read."""
+    with _collector_paused():
+        return _table_fields_by_object(pool)
+
+
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector paused: reading the index makes some 300,000 small objects at 10,000
+    sessions, none of them in a cycle, and the collector walked them 180 times (a tenth of the read)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _table_fields_by_object(pool: Pool) -> dict[str, list[TableFields]]:
     index_path = pool.root / INDEX_FILE
     scan_started_ns = time.time_ns()
     stored = _read_index(index_path)
