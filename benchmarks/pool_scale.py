@@ -7,7 +7,10 @@ in the published pool). Aim: every command linear in the pool; report at 10,000 
 session and writes the pool's index; the commands after it read the index (see forcepool.datasets.pool_index).
 The last column is the CPU per object, which a linear command keeps about constant from one size to the next.
 
-Usage: python benchmarks/pool_scale.py [--sizes 1000 10000]
+The read-only commands that are quick (pool list, pool show) can be run several times (--repeat N), the median CPU
+shown: on a loaded machine one run's CPU time swings by a third.
+
+Usage: python benchmarks/pool_scale.py [--sizes 1000 10000] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import argparse
 import csv
 import os
 import random
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -58,31 +62,39 @@ def _measure(command: list[str]) -> tuple[float, float]:
     return usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024
 
 
-def _commands(work: Path, table: Path) -> list[tuple[str, list[str]]]:
+def _commands(work: Path, table: Path) -> list[tuple[str, list[str], bool]]:
+    """Each command in the order run: its name, its arguments, and whether it may be repeated (it only reads)."""
     pool = ["--pool", str(work / "pool")]
     return [
-        ("pool import", [COLLECT, "pool", "import", str(table), "--format", "expforce-csv", *pool]),
-        ("pool list, 1st", [COLLECT, "pool", "list", *pool]),  # reads every session, writes the index
-        ("pool list", [COLLECT, "pool", "list", *pool]),
-        ("pool list --json", [COLLECT, "pool", "list", "--json", *pool]),
-        ("pool show", [COLLECT, "pool", "show", "benchmark_object_7", *pool]),
-        ("export jsonl", [COLLECT, "export", "--format", "jsonl", "--out", str(work / "export"), *pool]),
-        ("report", [COLLECT, "report", "--out", str(work / "report"), *pool]),
-        ("evaluate", [COLLECT, "evaluate", "--baseline", "all", *pool]),
+        ("pool import", [COLLECT, "pool", "import", str(table), "--format", "expforce-csv", *pool], False),
+        ("pool list, 1st", [COLLECT, "pool", "list", *pool], False),  # reads every session, writes the index
+        ("pool list", [COLLECT, "pool", "list", *pool], True),
+        ("pool list --json", [COLLECT, "pool", "list", "--json", *pool], True),
+        ("pool show", [COLLECT, "pool", "show", "benchmark_object_7", *pool], True),
+        ("export jsonl", [COLLECT, "export", "--format", "jsonl", "--out", str(work / "export"), *pool], False),
+        ("report", [COLLECT, "report", "--out", str(work / "report"), *pool], False),
+        ("evaluate", [COLLECT, "evaluate", "--baseline", "all", *pool], False),
     ]
+
+
+def _measure_median(command: list[str], runs: int) -> tuple[float, float]:
+    """The median CPU s of runs runs of command, and the largest peak resident MB among them."""
+    measured = [_measure(command) for _ in range(runs)]
+    return statistics.median(cpu for cpu, _ in measured), max(mb for _, mb in measured)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000])
+    parser.add_argument("--repeat", type=int, default=1, help="runs of each quick read-only command (median shown)")
     args = parser.parse_args()
     results: dict[str, dict[int, tuple[float, float]]] = {}
     for size in args.sizes:
         with tempfile.TemporaryDirectory() as tmp:
             work = Path(tmp)
             table = _write_table(work / "table", size)
-            for name, command in _commands(work, table):
-                results.setdefault(name, {})[size] = _measure(command)
+            for name, command, repeatable in _commands(work, table):
+                results.setdefault(name, {})[size] = _measure_median(command, args.repeat if repeatable else 1)
     print(f"{'command':18s}" + "".join(f"{f'{size:,} objects':>26s}" for size in args.sizes) + "  CPU per object")
     for name, by_size in results.items():
         cells = "".join(f"{by_size[size][0]:9.2f} s CPU {by_size[size][1]:7.0f} MB" for size in args.sizes)
