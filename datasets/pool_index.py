@@ -8,8 +8,8 @@ modification and status-change times, link count): a reader stats each sessions 
 uses the stored fields where the keys match; every other session is read and validated in full, as
 :meth:`forcepool.datasets.pool.Pool.sessions` does, and the index is rewritten.
 
-The index holds nothing the sessions do not. It is stored in columns (one JSON list per field, which parses about
-four times faster than an object per session), after the SHA-256 of those bytes: a missing, unreadable, damaged or
+The index holds nothing the sessions do not. It is stored in columns (one JSON list per field, which reads about
+three times faster than an object per session), after the SHA-256 of those bytes: a missing, unreadable, damaged or
 differently laid out index costs one full read, never a wrong row. The image path a row exposes is checked to stay
 inside its session directory on every read, cached or not. A pool that cannot be written to (a read-only copy) is
 read in full each time. ``collect pool check`` never uses the index.
@@ -83,7 +83,7 @@ class TableFields(NamedTuple):
                    mass_g_measured=data.mass_g_measured)
 
 
-_MEASURED = SessionStatus.MEASURED.value  # the enum's attribute lookup cost 5 us a row
+_MEASURED = SessionStatus.MEASURED.value  # compared with on every row, where the enum's lookup showed
 
 #: The fields stored as columns of their own (the session ids are a column already).
 _COLUMNS = TableFields._fields[1:]
@@ -140,10 +140,11 @@ def _read_index(path: Path) -> dict[str, _ObjectEntry]:
         if tuple(columns) != _COLUMNS:
             raise ValueError("not this index's fields")
         session_ids = stored["session_ids"]
-        fields = list(map(TableFields, session_ids, *columns.values()))
         file_keys = list(map(_as_key, stored["file_keys"]))
-        if not len(fields) == len(file_keys) == len(session_ids) == sum(stored["session_counts"]):
+        if any(len(column) != len(session_ids) for column in (file_keys, *columns.values())) \
+                or sum(stored["session_counts"]) != len(session_ids):
             raise ValueError("its columns differ in length")
+        fields = list(map(TableFields, session_ids, *columns.values()))
         entries = {}
         start = 0
         for object_id, directory_key, count in zip(stored["objects"], stored["directory_keys"],

@@ -84,8 +84,8 @@ def _with_checksum(body: str) -> str:
     return f"{hashlib.sha256(body.encode()).hexdigest()}\n{body}"
 
 
-@pytest.mark.parametrize("damage", ["garbage", "a value changed", "other layout", "columns of unequal length",
-                                    "truncated", "a directory"])
+@pytest.mark.parametrize("damage", ["garbage", "a value changed", "other layout", "a column too short",
+                                    "a column too long", "truncated", "a directory"])
 def test_a_damaged_index_costs_a_full_read_never_a_wrong_row(helpers: SimpleNamespace, tmp_path: Path,
                                                              trust_every_key: None, damage: str) -> None:
     pool = Pool(tmp_path)
@@ -107,8 +107,11 @@ def test_a_damaged_index_costs_a_full_read_never_a_wrong_row(helpers: SimpleName
         columns["fields"] = [dict(zip(columns["fields"], values, strict=True))
                              for values in zip(*columns["fields"].values(), strict=True)]
         index.write_text(_with_checksum(json.dumps(columns)))
-    elif damage == "columns of unequal length":  # the right checksum, one session's F* missing
-        columns["fields"]["f_star_n"].pop()
+    elif damage in ("a column too short", "a column too long"):  # the right checksum, one F* missing or one more
+        if damage == "a column too short":
+            columns["fields"]["f_star_n"].pop()
+        else:
+            columns["fields"]["f_star_n"].append(7.5)
         index.write_text(_with_checksum(json.dumps(columns)))
     elif damage == "truncated":
         index.write_text(stored[: len(stored) // 2])
