@@ -41,6 +41,7 @@ This module is data only: it imports nothing of drivers, sim or collector.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -78,6 +79,7 @@ __all__ = [
     "object_text",
     "read_predictions",
     "score",
+    "top_k_stable",
     "write_scores_csv",
 ]
 
@@ -290,18 +292,22 @@ class TfidfEmbedder:
     def __init__(self, texts: Sequence[str]) -> None:
         self.vocabularies: list[dict[str, int]] = []
         self.idfs: list[np.ndarray] = []
+        # Each fitted text's terms, by analyzer, kept for embed_fitted: analyzing is most of an embedding's cost.
+        self._fitted_terms: list[list[list[str]]] = []
         n_docs = len(texts)
         for analyze in self._ANALYZERS:
             vocabulary: dict[str, int] = {}
             document_frequency: list[int] = []
-            for text in texts:
-                for term in set(analyze(text)):
+            terms_by_text = [analyze(text) for text in texts]
+            for terms in terms_by_text:
+                for term in set(terms):
                     if term not in vocabulary:
                         vocabulary[term] = len(vocabulary)
                         document_frequency.append(0)
                     document_frequency[vocabulary[term]] += 1
             self.vocabularies.append(vocabulary)
             self.idfs.append(np.log((1 + n_docs) / (1 + np.asarray(document_frequency, dtype=float))) + 1.0)
+            self._fitted_terms.append(terms_by_text)
 
     def embed(self, texts: Sequence[str]) -> np.ndarray:
         """The (len(texts), dim) matrix of unit-length embeddings (a row of zeros for a text with no known term)."""
@@ -311,14 +317,21 @@ class TfidfEmbedder:
     def embed_sparse(self, texts: Sequence[str]) -> sparse.csr_array:
         """:meth:`embed` as a sparse matrix: a text has a few dozen terms of a vocabulary that grows with the pool,
         so the dense matrix of a 10,000-object pool would take gigabytes."""
+        return self._embed([[analyze(text) for text in texts] for analyze in self._ANALYZERS])
+
+    def embed_fitted(self) -> sparse.csr_array:
+        """:meth:`embed_sparse` of the texts the embedder was fitted on, without analyzing them again."""
+        return self._embed(self._fitted_terms)
+
+    def _embed(self, terms_by_analyzer: list[list[list[str]]]) -> sparse.csr_array:
         blocks = []
-        for analyze, vocabulary, idf in zip(self._ANALYZERS, self.vocabularies, self.idfs, strict=True):
+        for terms_by_text, vocabulary, idf in zip(terms_by_analyzer, self.vocabularies, self.idfs, strict=True):
             rows: list[int] = []
             columns: list[int] = []
             counts: list[int] = []
-            for row, text in enumerate(texts):
+            for row, terms in enumerate(terms_by_text):
                 text_counts: dict[int, int] = {}
-                for term in analyze(text):
+                for term in terms:
                     column = vocabulary.get(term)
                     if column is not None:
                         text_counts[column] = text_counts.get(column, 0) + 1
@@ -328,7 +341,7 @@ class TfidfEmbedder:
             column_index = np.asarray(columns, dtype=np.int64)
             weights = (1.0 + np.log(np.asarray(counts, dtype=float))) * idf[column_index]
             block = sparse.csr_array((weights, (np.asarray(rows, dtype=np.int64), column_index)),
-                                     shape=(len(texts), len(vocabulary)))
+                                     shape=(len(terms_by_text), len(vocabulary)))
             norms = np.sqrt(np.asarray(block.multiply(block).sum(axis=1)).ravel())
             scale = np.divide(1.0, norms, out=np.zeros_like(norms), where=norms > 0)
             blocks.append(sparse.diags_array(scale) @ block)
@@ -355,18 +368,43 @@ def _median_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.
 
 def nearest_experiences(pool: pd.DataFrame, queries: pd.DataFrame, k: int) -> np.ndarray:
     """The (len(queries), min(k, len(pool))) positions in pool of each query's most similar experiences by the
-    TF-IDF cosine similarity of name and description, most similar first (ties to the one that comes first)."""
-    pool_texts = [object_text(row) for row in pool.itertuples(index=False)]
-    query_texts = [object_text(row) for row in queries.itertuples(index=False)]
+    TF-IDF cosine similarity of name and description, most similar first (ties to the one that comes first).
+
+    The answer is read-only: the same fold's answer is shared by every baseline that retrieves by text."""
+    pool_texts = tuple(object_text(row) for row in pool.itertuples(index=False))
+    query_texts = tuple(object_text(row) for row in queries.itertuples(index=False))
+    return _text_neighbours(pool_texts, query_texts, min(k, len(pool)))
+
+
+@functools.lru_cache(maxsize=8)  # a cross-validation's folds: exp-force-avg and mass-knn retrieve alike
+def _text_neighbours(pool_texts: tuple[str, ...], query_texts: tuple[str, ...], count: int) -> np.ndarray:
     embedder = TfidfEmbedder(pool_texts)
-    experiences = embedder.embed_sparse(pool_texts).T.tocsc()
+    experiences = embedder.embed_fitted().T.tocsc()
     queries_embedded = embedder.embed_sparse(query_texts)
-    count = min(k, len(pool))
-    nearest = np.empty((len(queries), count), dtype=np.int64)
-    for start in range(0, len(queries), _QUERY_CHUNK):  # a chunk of the similarity matrix at a time
+    nearest = np.empty((len(query_texts), count), dtype=np.int64)
+    for start in range(0, len(query_texts), _QUERY_CHUNK):  # a chunk of the similarity matrix at a time
         similarity = (queries_embedded[start:start + _QUERY_CHUNK] @ experiences).toarray()
-        nearest[start:start + _QUERY_CHUNK] = np.argsort(-similarity, axis=1, kind="stable")[:, :count]
+        nearest[start:start + _QUERY_CHUNK] = top_k_stable(similarity, count)
+    nearest.flags.writeable = False
     return nearest
+
+
+def top_k_stable(values: np.ndarray, count: int) -> np.ndarray:
+    """Per row of values, the positions of its count largest values, largest first, ties to the lower position:
+    the first count columns of a stable argsort of -values, found in time linear in the row's length (a whole
+    sort of every row was most of an evaluation at 10,000 objects)."""
+    rows, width = values.shape
+    if count >= width:
+        return np.argsort(-values, axis=1, kind="stable")[:, :count]
+    kth = np.partition(values, width - count, axis=1)[:, width - count:width - count + 1]  # each row's count-th
+    above = values > kth
+    tied = values == kth
+    wanted_ties = count - above.sum(axis=1, keepdims=True)  # the first of the ties, by position, fill the row
+    chosen = above | (tied & (np.cumsum(tied, axis=1) <= wanted_ties))
+    positions = np.nonzero(chosen)[1].reshape(rows, count)  # each row's chosen positions, in position order
+    order = np.argsort(-np.take_along_axis(values, positions, axis=1), axis=1, kind="stable")
+    chosen_positions: np.ndarray = np.take_along_axis(positions, order, axis=1)
+    return chosen_positions
 
 
 def _nearest_baseline(pool: pd.DataFrame, queries: pd.DataFrame, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from forcepool.datasets.descriptions import DescriptionEntry, add_descriptions
-from forcepool.datasets.evaluation import Baseline, nearest_experiences, object_text
+from forcepool.datasets.evaluation import Baseline, nearest_experiences, object_text, top_k_stable
 from forcepool.datasets.vlm_client import CACHE_DIR, AnswerCache, VlmEndpoint
 from forcepool.datasets.vlm_prompts import Experience, ForceAnswer, Prompt, parse_force_answer
 from forcepool.protocols.errors import ConfigurationError
@@ -74,8 +74,7 @@ class ExpForce:
         query_texts = [object_text(row) for row in queries.itertuples(index=False)]
         vectors = self.embeddings.embed([*pool_texts, *query_texts], self.cache, client=self._embeddings_client)
         similarity = vectors[len(pool_texts):] @ vectors[:len(pool_texts)].T
-        nearest: np.ndarray = np.argsort(-similarity, axis=1, kind="stable")[:, :min(k, len(pool))]
-        return nearest
+        return top_k_stable(similarity, min(k, len(pool)))
 
     def answer(self, experiences: Sequence[Experience], query: Experience) -> ForceAnswer:
         """The model's F* of the query given the experiences."""

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from forcepool.datasets import evaluation
 from forcepool.datasets.evaluation import (
@@ -23,6 +25,7 @@ from forcepool.datasets.evaluation import (
     judge_force,
     read_predictions,
     score,
+    top_k_stable,
 )
 from forcepool.datasets.export import kfold_splits
 from forcepool.datasets.import_pool import import_expforce_csv
@@ -325,3 +328,15 @@ def test_on_the_published_pool_the_best_baseline_beats_the_papers_best_vlm(
     assert scores["mass-regression"] == pytest.approx(0.41, abs=0.005)
     assert scores["mass-knn"] == pytest.approx(0.38, abs=0.01)
     assert scores.min() <= 0.42
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    rows=st.integers(1, 6), width=st.integers(1, 40), count=st.integers(1, 45), levels=st.integers(1, 5),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_top_k_is_the_head_of_a_stable_sort(rows: int, width: int, count: int, levels: int, seed: int) -> None:
+    # Few distinct values, so that ties (at the cut above all) are the rule, as with texts that share no term.
+    values = np.random.default_rng(seed).integers(0, levels, size=(rows, width)).astype(float) / levels
+    expected = np.argsort(-values, axis=1, kind="stable")[:, :count]
+    assert np.array_equal(top_k_stable(values, count), expected)
