@@ -98,10 +98,13 @@ class SimTactile(TactileSensor):
         self._world = world
         self._rng = np.random.default_rng(seed)
         self._noise_sigma_n = world.settings.force_noise_n
-        # The noise of one block of steps, drawn at once, as (left, right) Python float pairs: indexing a list is
-        # much cheaper per step than indexing a numpy array and converting its items.
+        # The noise of one block of steps, drawn at once, as a list of Python floats per finger: indexing a list is
+        # much cheaper per step than indexing a numpy array and converting its items. _noise_start is the block's
+        # first step.
         self._noise_block = -1
-        self._noise: list[list[float]] = []
+        self._noise_start = -_NOISE_BLOCK_STEPS
+        self._noise_left: list[float] = []
+        self._noise_right: list[float] = []
         self._baseline_left = 0.0
         self._baseline_right = 0.0
         self._last_contact_step = -(10**9)
@@ -129,12 +132,13 @@ class SimTactile(TactileSensor):
         block, index = divmod(step, _NOISE_BLOCK_STEPS)
         while self._noise_block < block:
             draw = self._rng.normal(0.0, 1.0, size=(_NOISE_BLOCK_STEPS, 2)) * self._noise_sigma_n
-            self._noise = draw.tolist()
+            self._noise_left = draw[:, 0].tolist()
+            self._noise_right = draw[:, 1].tolist()
             self._noise_block += 1
+            self._noise_start = self._noise_block * _NOISE_BLOCK_STEPS
         if block < self._noise_block:  # the clock never goes back; keep the contract simple if it did
             return (0.0, 0.0)
-        left, right = self._noise[index]
-        return (left, right)
+        return (self._noise_left[index], self._noise_right[index])
 
     def zero(self) -> None:
         """Take the current noise-free contact forces as the no-load baseline."""
@@ -151,9 +155,9 @@ class SimTactile(TactileSensor):
         raw_left, raw_right = world.pad_forces_n()  # DeviceError if the rig is shut down
         if raw_left > 0.0 or raw_right > 0.0:
             self._last_contact_step = step
-        block, index = divmod(step, _NOISE_BLOCK_STEPS)
-        if block == self._noise_block:
-            noise_left, noise_right = self._noise[index]
+        index = step - self._noise_start
+        if 0 <= index < _NOISE_BLOCK_STEPS:  # within the block drawn last, as nearly every step is
+            noise_left, noise_right = self._noise_left[index], self._noise_right[index]
         else:
             noise_left, noise_right = self._noise_at(step)
         slip = (
