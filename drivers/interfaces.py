@@ -175,12 +175,45 @@ class TactileSensor(Device):
         """The latest sample. Raises a DeviceError when the stream has stalled rather than serve stale data."""
 
 
+class ImageCapture:
+    """A capture under way, as :meth:`Camera.begin_capture` returns it: the image now or later.
+
+    This base holds an image already taken (a hardware camera's, captured synchronously); a backend that takes
+    its images elsewhere (the simulation renders in a process of its own) subclasses it and overrides :meth:`done`
+    and :meth:`result`.
+    """
+
+    def __init__(self, image: np.ndarray) -> None:
+        """Hold ``image``, a (height, width, 3) uint8 RGB array already captured."""
+        self._image = image
+
+    def done(self) -> bool:
+        """Whether :meth:`result` would return (or raise) without waiting."""
+        return True
+
+    def result(self, timeout_s: float) -> np.ndarray:
+        """The (height, width, 3) uint8 RGB image, waiting up to ``timeout_s`` seconds for it.
+
+        Raises DeviceTimeoutError when it is not there in time, DeviceError when the capture failed.
+        """
+        return self._image
+
+
 class Camera(Device):
     """A wrist camera that takes the pre-grasp image."""
 
     @abc.abstractmethod
     def capture(self) -> np.ndarray:
         """One RGB image as a (height, width, 3) uint8 array."""
+
+    def begin_capture(self) -> ImageCapture:
+        """Start taking one image of the scene as it is now, and return at once with a handle to it.
+
+        The control loop calls this, so that a camera that can take its image elsewhere does not stall the loop;
+        by default (a hardware camera) the image is captured here, synchronously, as :meth:`capture` does.
+        Raises what :meth:`capture` raises when the capture cannot start.
+        """
+        return ImageCapture(self.capture())
 
 
 class Arm(Device):

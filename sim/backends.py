@@ -15,8 +15,18 @@ import math
 
 import numpy as np
 
-from forcepool.drivers.interfaces import Arm, Camera, Clock, DeviceInfo, Gripper, TactileReading, TactileSensor
+from forcepool.drivers.interfaces import (
+    Arm,
+    Camera,
+    Clock,
+    DeviceInfo,
+    Gripper,
+    ImageCapture,
+    TactileReading,
+    TactileSensor,
+)
 from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.sim.render_process import RenderProcess
 from forcepool.sim.world import _SHUT_DOWN, SimWorld
 
 _BACKEND = "sim"
@@ -214,11 +224,19 @@ class SimArm(Arm):
 
 
 class SimCamera(Camera):
-    """The wrist camera: a top-down RGB render from above the pads (ER_TINY_RENDERER)."""
+    """The wrist camera: a top-down RGB render from above the pads (ER_TINY_RENDERER).
 
-    def __init__(self, world: SimWorld) -> None:
-        """Wrap ``world``'s renderer."""
+    :meth:`capture` renders in this process, with the world's own client. :meth:`begin_capture`, which the control
+    loop uses, sends the scene's pose to the rig's render process (forcepool.sim.render_process, started at the
+    first such capture and stopped by :meth:`shutdown`) and returns at once: the loop goes on while the image is
+    made elsewhere, and it is the same image, byte for byte. With ``off_loop`` False it renders in this process.
+    """
+
+    def __init__(self, world: SimWorld, off_loop: bool = True) -> None:
+        """Wrap ``world``'s renderer; ``off_loop`` says whether :meth:`begin_capture` renders in another process."""
         self._world = world
+        self.off_loop = off_loop
+        self._renderer: RenderProcess | None = None
 
     def info(self) -> DeviceInfo:
         """Describe the simulated camera."""
@@ -236,9 +254,28 @@ class SimCamera(Camera):
         )
 
     def capture(self) -> np.ndarray:
-        """One (height, width, 3) uint8 RGB image."""
+        """One (height, width, 3) uint8 RGB image, rendered here and now."""
         _check_open(self._world)
         return self._world.render()
+
+    def begin_capture(self) -> ImageCapture:
+        """Start rendering the scene as it is now in the render process (see the class); returns at once."""
+        if not self.off_loop:
+            return super().begin_capture()
+        pose = self._world.scene_pose()  # DeviceError once the rig is shut down
+        if self._renderer is None:
+            self._renderer = RenderProcess(self._world.settings, self._world.force_limit_n)
+        return self._renderer.request(pose)
+
+    @property
+    def render_pid(self) -> int | None:
+        """The render process's id while one runs (for benchmarks and tests), else None."""
+        return None if self._renderer is None else self._renderer.pid
+
+    def shutdown(self) -> None:
+        """Stop the render process, if one runs. Safe to call more than once."""
+        if self._renderer is not None:
+            self._renderer.close()
 
 
 class SimClock(Clock):

@@ -20,6 +20,7 @@ centres' x in metres (Bullet's unit); every public method speaks millimetres, ne
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -54,6 +55,28 @@ _PAD_JOINTS = (LEFT_PAD_JOINT, RIGHT_PAD_JOINT)
 _ANY_LINK = -2  # getContactPoints' "no link filter"
 _ARM_DEADBAND_M = 2e-6
 _SHUT_DOWN = "the simulated rig has been shut down"
+
+
+Vec3 = tuple[float, float, float]
+Quaternion = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class ScenePose:
+    """Where every body of a :class:`SimWorld` is at one instant: enough for a copy of the world, built from the
+    same settings, to render the same image (:meth:`SimWorld.scene_pose`, :meth:`SimWorld.show_pose`).
+
+    object: the object on the table (None for none); grasp_height_mm: the pads' centre height at carriage 0;
+    gripper_base: the gripper base's position (m) and orientation quaternion (x, y, z, w); joint_positions_m: the
+    carriage's and the left and right pads' joint positions (m); object_base: the object's position and
+    orientation, None without an object.
+    """
+
+    object: PhysicalObject | None
+    grasp_height_mm: float
+    gripper_base: tuple[Vec3, Quaternion]
+    joint_positions_m: tuple[float, float, float]
+    object_base: tuple[Vec3, Quaternion] | None
 
 
 def require_physical(obj: PhysicalObject | None, rig_name: str) -> PhysicalObject:
@@ -495,6 +518,38 @@ class SimWorld:
             return (0.0, 0.0, 0.0)
         pos = pb.getBasePositionAndOrientation(self.object_id, physicsClientId=self._client)[0]
         return (pos[0] * 1e3, pos[1] * 1e3, pos[2] * 1e3)
+
+    def scene_pose(self) -> ScenePose:
+        """What the scene looks like now, for a copy of the world to draw the same picture (see :meth:`show_pose`)."""
+        c = self._client
+        if c is None:
+            raise DeviceError(_SHUT_DOWN)
+        gripper_pos, gripper_orn = pb.getBasePositionAndOrientation(self.gripper_id, physicsClientId=c)
+        object_pose = None
+        if self.object_id is not None:
+            object_pose = pb.getBasePositionAndOrientation(self.object_id, physicsClientId=c)
+        return ScenePose(self.object, self.grasp_height_mm, (tuple(gripper_pos), tuple(gripper_orn)),
+                         (self._q_carriage, self._q_left, self._q_right),
+                         None if object_pose is None else (tuple(object_pose[0]), tuple(object_pose[1])))
+
+    def show_pose(self, pose: ScenePose) -> None:
+        """Put the bodies where ``pose`` says (placing its object first if this world has another one), at rest.
+
+        For a world that only draws (the render process of forcepool.sim.render_process): velocities are zeroed
+        and the actuators are left as they are, so this world must not be stepped afterwards.
+        """
+        c = self._client
+        if c is None:
+            raise DeviceError(_SHUT_DOWN)
+        if pose.object is not None and (pose.object != self.object or self.object_id is None):
+            self.place_object(pose.object)
+        self.grasp_height_mm = pose.grasp_height_mm
+        pb.resetBasePositionAndOrientation(self.gripper_id, *pose.gripper_base, physicsClientId=c)
+        for joint, q_m in zip(_ALL_JOINTS, pose.joint_positions_m, strict=True):
+            pb.resetJointState(self.gripper_id, joint, q_m, 0.0, physicsClientId=c)
+        if pose.object_base is not None and self.object_id is not None:
+            pb.resetBasePositionAndOrientation(self.object_id, *pose.object_base, physicsClientId=c)
+        self._refresh()
 
     def render(self) -> np.ndarray:
         """A top-down RGB image from the wrist camera above the pads, (height, width, 3) uint8."""
