@@ -78,6 +78,7 @@ class _TeleopLoop(TrialRunner):
     """
 
     announces_stops = False  # the machine's messages tell the operator why the session ends
+    captures_in_loop = True  # the first lift's segment, which holds the image, may close before one made elsewhere
 
     def __init__(
         self,

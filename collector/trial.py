@@ -31,13 +31,19 @@ from forcepool.collector.machine_io import (
     ZeroTactile,
 )
 from forcepool.collector.trial_machine import ResultT
-from forcepool.drivers.interfaces import Rig
+from forcepool.drivers.interfaces import ImageCapture, Rig
 from forcepool.protocols.errors import DeviceError
 
 _log = logging.getLogger(__name__)
 
 # Gripper and arm state are logged at this rate; the tactile stream at every control step.
 STATE_LOG_PERIOD_S = 0.01
+# A pre-grasp image being made elsewhere (the simulation renders in a process of its own) is looked for every this
+# many steps; once this much rig-clock time has passed since the capture the loop waits for it, up to the timeout,
+# so that a capture that failed is a fault while the machine still runs (a trial lifts for longer than that).
+CAPTURE_POLL_STEPS = 16
+CAPTURE_WAIT_AFTER_S = 5.0
+CAPTURE_TIMEOUT_S = 30.0
 
 ResultT_co = TypeVar("ResultT_co", covariant=True)
 
@@ -141,6 +147,11 @@ class TrialRunner:
     #: Whether the runner logs why it stops a run in order (Ctrl-C, a lost log); teleoperation tells the operator
     #: on its own display instead.
     announces_stops: ClassVar[bool] = True
+    #: Whether the pre-grasp image is taken in the loop (Camera.capture) rather than begun there and collected while
+    #: the loop goes on (Camera.begin_capture: written to the log with its capture time when it arrives, at the
+    #: latest CAPTURE_WAIT_AFTER_S later or when the run ends). A subclass that reads :attr:`image` or swaps the
+    #: log during the run sets it.
+    captures_in_loop: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -156,6 +167,7 @@ class TrialRunner:
         self.on_step = on_step
         self.display_every = max(1, display_every)
         self.image: np.ndarray | None = None
+        self._capture: tuple[ImageCapture, float] | None = None  # the image being made, and its capture time (s)
         self.arm_forces_n: dict[str, float] = {}
         self._last: Observation | None = None
         self._fault: str | None = None
@@ -199,6 +211,8 @@ class TrialRunner:
                         machine.request_abort(reason)
                 for command in machine.step(obs):
                     self._execute(command, t_s)
+                if self._capture is not None and step_index % CAPTURE_POLL_STEPS == 0:
+                    self._poll_capture(t_s)
                 for event in machine.drain_events():
                     log.event(event.t_s, event.kind, event.text, **event.fields)
                 if after_step is not None:
@@ -214,11 +228,13 @@ class TrialRunner:
                     machine.abandon(last, "stopped at once by a second interrupt")
                     self._log_events(machine)
                     self._after_abandon(last)
+                    self._collect_capture_at_end()
                     return TrialRun(machine.result, self.image, stopped_at_once=True, arm_forces_n=self.arm_forces_n)
                 if self.announces_stops:
                     _log.warning("interrupted: stopping the lift, lowering and opening before exit")
                 abort_requested = True
                 machine.request_abort("interrupted by the operator (Ctrl-C)")
+        self._collect_capture_at_end()
         return TrialRun(machine.result, self.image, arm_forces_n=self.arm_forces_n)
 
     # -- hooks ------------------------------------------------------------------------------------------------------
@@ -298,8 +314,12 @@ class TrialRunner:
             elif isinstance(command, ZeroTactile):
                 rig.tactile.zero()
             elif isinstance(command, CaptureImage):
-                self.image = rig.camera.capture()
-                log.pregrasp_image(t_s, self.image)
+                if self.captures_in_loop:
+                    self.image = rig.camera.capture()
+                    log.pregrasp_image(t_s, self.image)
+                else:
+                    self._capture = (rig.camera.begin_capture(), t_s)
+                    self._poll_capture(t_s)  # a camera that captured synchronously has the image already
             elif isinstance(command, SampleArmForce):
                 force_n = rig.arm.read_vertical_force_n()
                 if force_n is not None:
@@ -310,4 +330,36 @@ class TrialRunner:
             _log.error("%s failed: %s", type(command).__name__, error)
             self._fault = f"{type(command).__name__} failed: {type(error).__name__}: {error}"
 
+    # -- the pre-grasp image made off the loop ----------------------------------------------------------------------
 
+    def _poll_capture(self, now_s: float) -> None:
+        """Collect the image being made if it is there, or, CAPTURE_WAIT_AFTER_S after the capture, wait for it."""
+        assert self._capture is not None
+        capture, t_s = self._capture
+        if capture.done() or now_s - t_s >= CAPTURE_WAIT_AFTER_S:
+            failure = self._collect_capture()
+            if failure is not None:
+                self._fault = failure  # the machine sees it at the next step, as a capture that failed at once
+
+    def _collect_capture(self) -> str | None:
+        """Wait (up to CAPTURE_TIMEOUT_S) for the image being made and log it with its capture time; what went
+        wrong, or None."""
+        assert self._capture is not None
+        capture, t_s = self._capture
+        self._capture = None
+        try:
+            self.image = capture.result(CAPTURE_TIMEOUT_S)
+        except DeviceError as error:
+            _log.error("CaptureImage failed: %s", error)
+            return f"CaptureImage failed: {type(error).__name__}: {error}"
+        self._sink().pregrasp_image(t_s, self.image)
+        return None
+
+    def _collect_capture_at_end(self) -> None:
+        """Collect an image still being made as the run ends; a failure then is an event in the run's log (the
+        machine has ended, so it can no longer become a fault) and the run has no image."""
+        if self._capture is None:
+            return
+        failure = self._collect_capture()
+        if failure is not None:
+            self._sink().event(self.rig.clock.now_s(), "fault", failure)
