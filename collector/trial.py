@@ -13,6 +13,7 @@ writes one log per lift) subclasses :class:`TrialRunner` and fills in its hooks,
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Generic, Protocol, TypeVar
 
@@ -39,10 +40,9 @@ _log = logging.getLogger(__name__)
 # Gripper and arm state are logged at this rate; the tactile stream at every control step.
 STATE_LOG_PERIOD_S = 0.01
 # A pre-grasp image being made elsewhere (the simulation renders in a process of its own) is looked for every this
-# many steps; once this much rig-clock time has passed since the capture the loop waits for it, up to the timeout,
-# so that a capture that failed is a fault while the machine still runs (a trial lifts for longer than that).
+# many steps, without waiting; the run waits for it only as it ends. One not there this many seconds (wall time)
+# after the capture is a DeviceTimeoutError: a fault of the trial while the machine runs, a fault event at the end.
 CAPTURE_POLL_STEPS = 16
-CAPTURE_WAIT_AFTER_S = 5.0
 CAPTURE_TIMEOUT_S = 30.0
 
 ResultT_co = TypeVar("ResultT_co", covariant=True)
@@ -149,8 +149,7 @@ class TrialRunner:
     announces_stops: ClassVar[bool] = True
     #: Whether the pre-grasp image is taken in the loop (Camera.capture) rather than begun there and collected while
     #: the loop goes on (Camera.begin_capture: written to the log with its capture time when it arrives, at the
-    #: latest CAPTURE_WAIT_AFTER_S later or when the run ends). A subclass that reads :attr:`image` or swaps the
-    #: log during the run sets it.
+    #: latest when the run ends). A subclass that reads :attr:`image` or swaps the log during the run sets it.
     captures_in_loop: ClassVar[bool] = False
 
     def __init__(
@@ -167,7 +166,8 @@ class TrialRunner:
         self.on_step = on_step
         self.display_every = max(1, display_every)
         self.image: np.ndarray | None = None
-        self._capture: tuple[ImageCapture, float] | None = None  # the image being made, and its capture time (s)
+        # The image being made, its capture time (rig clock, s) and when to stop waiting for it (time.monotonic, s).
+        self._capture: tuple[ImageCapture, float, float] | None = None
         self.arm_forces_n: dict[str, float] = {}
         self._last: Observation | None = None
         self._fault: str | None = None
@@ -212,7 +212,7 @@ class TrialRunner:
                 for command in machine.step(obs):
                     self._execute(command, t_s)
                 if self._capture is not None and step_index % CAPTURE_POLL_STEPS == 0:
-                    self._poll_capture(t_s)
+                    self._poll_capture()
                 for event in machine.drain_events():
                     log.event(event.t_s, event.kind, event.text, **event.fields)
                 if after_step is not None:
@@ -318,8 +318,8 @@ class TrialRunner:
                     self.image = rig.camera.capture()
                     log.pregrasp_image(t_s, self.image)
                 else:
-                    self._capture = (rig.camera.begin_capture(), t_s)
-                    self._poll_capture(t_s)  # a camera that captured synchronously has the image already
+                    self._capture = (rig.camera.begin_capture(), t_s, time.monotonic() + CAPTURE_TIMEOUT_S)
+                    self._poll_capture()  # a camera that captured synchronously has the image already
             elif isinstance(command, SampleArmForce):
                 force_n = rig.arm.read_vertical_force_n()
                 if force_n is not None:
@@ -332,23 +332,23 @@ class TrialRunner:
 
     # -- the pre-grasp image made off the loop ----------------------------------------------------------------------
 
-    def _poll_capture(self, now_s: float) -> None:
-        """Collect the image being made if it is there, or, CAPTURE_WAIT_AFTER_S after the capture, wait for it."""
+    def _poll_capture(self) -> None:
+        """Collect the image being made if it is there (or its process is gone), or if it is overdue (a timeout)."""
         assert self._capture is not None
-        capture, t_s = self._capture
-        if capture.done() or now_s - t_s >= CAPTURE_WAIT_AFTER_S:
+        capture, _, deadline_s = self._capture
+        if capture.done() or time.monotonic() >= deadline_s:
             failure = self._collect_capture()
             if failure is not None:
                 self._fault = failure  # the machine sees it at the next step, as a capture that failed at once
 
     def _collect_capture(self) -> str | None:
-        """Wait (up to CAPTURE_TIMEOUT_S) for the image being made and log it with its capture time; what went
-        wrong, or None."""
+        """Wait (until CAPTURE_TIMEOUT_S after the capture) for the image being made and log it with its capture
+        time; what went wrong, or None."""
         assert self._capture is not None
-        capture, t_s = self._capture
+        capture, t_s, deadline_s = self._capture
         self._capture = None
         try:
-            self.image = capture.result(CAPTURE_TIMEOUT_S)
+            self.image = capture.result(max(0.0, deadline_s - time.monotonic()))
         except DeviceError as error:
             _log.error("CaptureImage failed: %s", error)
             return f"CaptureImage failed: {type(error).__name__}: {error}"

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
+from forcepool.collector import trial as trial_module
 from forcepool.collector.campaign import run_campaign
 from forcepool.collector.params import ProtocolParams
 from forcepool.datasets.catalog import load_catalog
@@ -55,6 +56,28 @@ def test_a_campaign_whose_render_process_dies_ends_its_trial_as_a_device_fault_a
     assert session.record["failure_reason"] == result.failure_reason
     log = read_trial_log(session.trials[0].log_path)
     assert log.complete and log.pregrasp_image is None
+
+
+def test_a_render_process_that_stops_answering_is_a_timeout_fault_of_its_trial(
+    tmp_path: Path, rig: SimRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(trial_module, "CAPTURE_TIMEOUT_S", 0.05)  # a trial's 10,000 steps take longer than this
+    begin = rig.camera.begin_capture
+
+    def begin_then_stop():  # the real render process, stopped (alive, answering nothing) as it works on the capture
+        capture = begin()
+        assert rig.camera.render_pid is not None
+        os.kill(rig.camera.render_pid, signal.SIGSTOP)
+        return capture
+
+    rig.camera.begin_capture = begin_then_stop  # type: ignore[method-assign]
+    result = run_campaign(rig, load_catalog().get("mustard"), ProtocolParams(trials=1), Pool(tmp_path / "pool"),
+                          seed=0)
+    [trial] = result.trials
+    assert trial.status == "device_fault" and trial.image is None
+    assert "CaptureImage failed: DeviceTimeoutError: the render process did not answer" in (trial.reason or "")
+    assert rig.camera.render_pid is None  # killed; the next capture starts a new one
+    assert begin().result(60.0).tobytes() == rig.camera.capture().tobytes()
 
 
 def test_a_campaign_logs_the_off_loop_image_at_its_capture_time_and_keeps_it_as_the_session_image(
