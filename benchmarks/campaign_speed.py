@@ -8,7 +8,12 @@ Prints, measured in this run:
   ratio is the stack's overhead (aim: at most 1.5). The CPU that timing each stepSimulation call costs (two clock
   reads and a wrapper, about 3 us a step here, measured in the same run) is taken out of both. For reference, bare
   stepping of the scene at rest (object between the open pads, no contact) is printed too; it understates the
-  floor, since stepping in contact costs more.
+  floor, since stepping in contact costs more;
+- the pre-grasp renders: the same in-process campaign once with the images made off the loop (the default: a
+  render process, forcepool.sim.render_process) and once rendered in the loop, in the same run: the main
+  process's CPU time both ways (and as a ratio to its own stepSimulation time, which a loaded machine's swings
+  cancel out of), what the captures cost it, and the render process's own CPU time (its start-up included),
+  which another core pays.
 
 Usage: python benchmarks/campaign_speed.py [--repeats N]
 """
@@ -17,11 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -31,6 +38,8 @@ from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.drivers.registry import open_rig
 from forcepool.sim._pybullet import pb
+from forcepool.sim.backends import SimCamera
+from forcepool.sim.render_process import RenderRequest
 
 OBJECT_ID = "mustard"
 
@@ -84,24 +93,66 @@ def timing_cost_s(calls: int) -> tuple[float, float]:
     return (wrapped_s - timed.inside_s - bare_s) / calls, timed.inside_s / calls
 
 
-def in_process_run(workdir: Path) -> tuple[float, float, int]:
-    """CPU time of the campaign in this process, the part of it spent in stepSimulation, and the step count, with
-    the timing wrapper's own cost taken out of both."""
+@dataclass
+class InProcessRun:
+    """One in-process campaign's CPU times (s): the main process's, its stepSimulation calls', its in-loop
+    getCameraImage calls', what taking the pre-grasp images cost it in all (SimCamera.begin_capture and collecting
+    the handles: the renders in the loop; sending the pose and taking the image in off it), and the render
+    process's (0 when the images were rendered in the loop)."""
+
+    cpu_s: float
+    stepping_s: float
+    rendering_s: float
+    capturing_s: float
+    render_process_s: float
+    steps: int
+
+
+def _process_cpu_s(pid: int) -> float:
+    """The user plus system CPU time (s) a running process has used, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _as_method(timed: TimedCalls) -> Callable[..., object]:
+    """``timed`` as a plain function, which a class binds as a method (an instance of TimedCalls it would not)."""
+
+    def method(*args: object, **kwargs: object) -> object:
+        return timed(*args, **kwargs)
+
+    return method
+
+
+def in_process_run(workdir: Path, off_loop: bool = True) -> InProcessRun:
+    """CPU times of the campaign in this process and the step count, with the timing wrapper's own cost taken out
+    of the campaign and its stepping; ``off_loop`` False renders the pre-grasp images in the loop."""
     obj = load_catalog().get(OBJECT_ID)
-    step_simulation = pb.stepSimulation
-    timed_step = TimedCalls(step_simulation)
-    pb.stepSimulation = timed_step
+    step_simulation, get_camera_image = pb.stepSimulation, pb.getCameraImage
+    timed_step, timed_render = TimedCalls(step_simulation), TimedCalls(get_camera_image)
+    capture_calls = {(cls, name): getattr(cls, name) for cls, name in
+                     [(SimCamera, "begin_capture"), (RenderRequest, "done"), (RenderRequest, "result")]}
+    timed_captures = [TimedCalls(function) for function in capture_calls.values()]
+    pb.stepSimulation, pb.getCameraImage = timed_step, timed_render
+    for (cls, name), timed in zip(capture_calls, timed_captures, strict=True):
+        setattr(cls, name, _as_method(timed))
     try:
         with open_rig("sim", seed=0) as rig:
+            assert isinstance(rig.camera, SimCamera)
+            rig.camera.off_loop = off_loop
             start_s = time.process_time()
-            run_campaign(rig, obj, ProtocolParams(), Pool(workdir / "pool-inproc"), seed=0)
+            run_campaign(rig, obj, ProtocolParams(), Pool(workdir / f"pool-inproc-{off_loop}"), seed=0)
             campaign_s = time.process_time() - start_s
+            pid = rig.camera.render_pid
+            render_process_s = 0.0 if pid is None else _process_cpu_s(pid)
             steps = round(rig.clock.now_s() / rig.clock.period_s)
     finally:
-        pb.stepSimulation = step_simulation
+        pb.stepSimulation, pb.getCameraImage = step_simulation, get_camera_image
+        for (cls, name), function in capture_calls.items():
+            setattr(cls, name, function)
     outside_s, inside_s = timing_cost_s(timed_step.calls)
     stepping_s = timed_step.inside_s - timed_step.calls * inside_s
-    return campaign_s - timed_step.calls * (outside_s + inside_s), stepping_s, steps
+    return InProcessRun(campaign_s - timed_step.calls * (outside_s + inside_s), stepping_s, timed_render.inside_s,
+                        sum(timed.inside_s for timed in timed_captures), render_process_s, steps)
 
 
 def bare_stepping(steps: int) -> float:
@@ -120,23 +171,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="runs of each measurement; the median is printed")
     args = parser.parse_args()
-    commands, in_process, stepping, at_rest = [], [], [], []
+    commands, at_rest = [], []
+    off_loop_runs, in_loop_runs = [], []
     protocol_s = 0.0
-    steps = 0
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):
             workdir = Path(tmp) / f"run{i}"
             workdir.mkdir()
             wall_s, protocol_s = command_run(workdir)
             commands.append(wall_s)
-            wall_s, stepping_s, steps = in_process_run(workdir)
-            in_process.append(wall_s)
-            stepping.append(stepping_s)
-            at_rest.append(bare_stepping(steps))
+            off_loop_runs.append(in_process_run(workdir, off_loop=True))
+            in_loop_runs.append(in_process_run(workdir, off_loop=False))
+            at_rest.append(bare_stepping(off_loop_runs[-1].steps))
+    steps = off_loop_runs[-1].steps
     command_s = statistics.median(commands)
-    in_process_s = statistics.median(in_process)
-    stepping_s = statistics.median(stepping)
+    in_process_s = statistics.median(r.cpu_s for r in off_loop_runs)
+    stepping_s = statistics.median(r.stepping_s for r in off_loop_runs)
     at_rest_s = statistics.median(at_rest)
+    in_loop_s = statistics.median(r.cpu_s for r in in_loop_runs)
+    in_loop_rendering_s = statistics.median(r.rendering_s for r in in_loop_runs)
+    render_process_s = statistics.median(r.render_process_s for r in off_loop_runs)
+    in_loop_capturing_s = statistics.median(r.capturing_s for r in in_loop_runs)
+    off_loop_capturing_s = statistics.median(r.capturing_s for r in off_loop_runs)
+    in_loop_overhead = statistics.median(r.cpu_s / r.stepping_s for r in in_loop_runs)
+    off_loop_overhead = statistics.median(r.cpu_s / r.stepping_s for r in off_loop_runs)
     us = 1e6 / steps
     print(f"campaign: {OBJECT_ID}, 3 trials, {steps} physics steps, {protocol_s:.1f} s simulated protocol time"
           f" (median of {args.repeats} runs)")
@@ -148,6 +206,14 @@ def main() -> None:
     print(f"stack overhead (campaign / its stepSimulation): {in_process_s / stepping_s:4.2f}x  (aim <= 1.5x)")
     print(f"bare stepSimulation at rest:    {at_rest_s:6.2f} s, {at_rest_s * us:5.1f} us/step "
           f"(campaign / this: {in_process_s / at_rest_s:4.2f}x)")
+    # The load of a shared machine swings CPU per step by a quarter from run to run; the ratio to the same run's
+    # own stepSimulation time cancels most of that, so the two ways compare through it.
+    print(f"pre-grasp renders in the loop:  {in_loop_s:6.2f} s CPU, {in_loop_overhead:4.2f}x its stepSimulation;"
+          f" the captures {in_loop_capturing_s:5.3f} s ({in_loop_capturing_s / in_loop_s:4.1%}), of which"
+          f" getCameraImage {in_loop_rendering_s:5.3f} s")
+    print(f"  off the loop (the default):   {in_process_s:6.2f} s CPU, {off_loop_overhead:4.2f}x its stepSimulation;"
+          f" the captures {off_loop_capturing_s:5.3f} s ({off_loop_capturing_s / in_process_s:4.1%}); the render"
+          f" process {render_process_s:5.3f} s CPU, start-up included")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.datasets.records import SessionStatus
 from forcepool.datasets.trial_log import read_trial_log
+from forcepool.sim.backends import SimCamera
 from forcepool.sim.rig import SimRig, open_sim_rig
 
 
@@ -103,3 +104,16 @@ def test_a_campaign_logs_the_off_loop_image_at_its_capture_time_and_keeps_it_as_
     assert trial.image_path is not None
     on_disk = cv2.cvtColor(cv2.imread(str(trial.image_path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     assert on_disk.tobytes() == images[0].tobytes()
+
+
+def test_where_the_image_is_rendered_changes_no_force(tmp_path: Path) -> None:
+    forces = {}
+    for off_loop in (True, False):
+        with open_sim_rig(seed=5) as rig:
+            assert isinstance(rig.camera, SimCamera)
+            rig.camera.off_loop = off_loop
+            result = run_campaign(rig, load_catalog().get("mustard"), ProtocolParams(trials=1, verify=False),
+                                  Pool(tmp_path / f"pool-{off_loop}"), seed=5)
+            forces[off_loop] = (result.trial_forces_n, result.trials[0].peak_force_n, rig.clock.now_s())
+            assert (rig.camera.render_pid is not None) == off_loop
+    assert forces[True] == forces[False]  # bit for bit: a render does not advance simulated time
