@@ -37,6 +37,7 @@ from forcepool.collector.params import ProtocolParams
 from forcepool.datasets.catalog import load_catalog
 from forcepool.datasets.pool import Pool
 from forcepool.drivers.registry import open_rig
+from forcepool.sim import render_process
 from forcepool.sim._pybullet import pb
 from forcepool.sim.backends import SimCamera
 from forcepool.sim.render_process import RenderRequest
@@ -127,6 +128,7 @@ def in_process_run(workdir: Path, off_loop: bool = True) -> InProcessRun:
     """CPU times of the campaign in this process and the step count, with the timing wrapper's own cost taken out
     of the campaign and its stepping; ``off_loop`` False renders the pre-grasp images in the loop."""
     obj = load_catalog().get(OBJECT_ID)
+    render_process.close_idle()  # a render process of its own, started at its first capture, as `collect run`'s
     step_simulation, get_camera_image = pb.stepSimulation, pb.getCameraImage
     timed_step, timed_render = TimedCalls(step_simulation), TimedCalls(get_camera_image)
     capture_calls = {(cls, name): getattr(cls, name) for cls, name in

@@ -26,6 +26,7 @@ from forcepool.drivers.interfaces import (
     TactileSensor,
 )
 from forcepool.protocols.errors import ConfigurationError, DeviceError
+from forcepool.sim import render_process
 from forcepool.sim.render_process import RenderProcess
 from forcepool.sim.world import _SHUT_DOWN, SimWorld
 
@@ -264,7 +265,7 @@ class SimCamera(Camera):
             return super().begin_capture()
         pose = self._world.scene_pose()  # DeviceError once the rig is shut down
         if self._renderer is None:
-            self._renderer = RenderProcess(self._world.settings, self._world.force_limit_n)
+            self._renderer = render_process.acquire(self._world.settings, self._world.force_limit_n)
         return self._renderer.request(pose)
 
     @property
@@ -273,9 +274,11 @@ class SimCamera(Camera):
         return None if self._renderer is None else self._renderer.pid
 
     def shutdown(self) -> None:
-        """Stop the render process, if one runs. Safe to call more than once."""
-        if self._renderer is not None:
-            self._renderer.close()
+        """Hand the render process back (kept idle for this process's next rig of the same settings, stopped at
+        exit; stopped now if a render is under way). Safe to call more than once."""
+        renderer, self._renderer = self._renderer, None
+        if renderer is not None:
+            render_process.release(renderer)
 
 
 class SimClock(Clock):

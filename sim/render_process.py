@@ -18,6 +18,7 @@ process.
 
 from __future__ import annotations
 
+import atexit
 import socket
 import subprocess
 import sys
@@ -31,11 +32,49 @@ from forcepool.protocols.errors import DeviceError, DeviceTimeoutError
 from forcepool.sim.settings import SimSettings
 from forcepool.sim.world import ScenePose, SimWorld
 
-__all__ = ["RenderProcess", "RenderRequest"]
+__all__ = ["RenderProcess", "RenderRequest", "acquire", "close_idle", "release"]
 
 _IMAGE, _ERROR = "image", "error"
 # How long closing waits for the process to leave after its socket is closed (it may be finishing a render).
 _CLOSE_WAIT_S = 5.0
+
+
+def acquire(settings: SimSettings, force_limit_n: float) -> RenderProcess:
+    """A render process for a world of these settings: the one a closed rig of this process left idle, or a new one
+    (which starts at its first request)."""
+    key = _key(settings, force_limit_n)
+    idle = _IDLE.pop(key, None)
+    return idle if idle is not None else RenderProcess(settings, force_limit_n)
+
+
+def release(process: RenderProcess) -> None:
+    """Keep ``process`` for the next rig of this process (a catalog run opens a rig per object), or stop it when
+    a render is under way; one idle process is kept (another one is stopped), and it is stopped at exit."""
+    if not process.idle:
+        process.close(kill=True)
+        return
+    key = _key(*process.scene)
+    for other_key in [k for k in _IDLE if k != key]:
+        _IDLE.pop(other_key).close()
+    previous = _IDLE.get(key)
+    if previous is not None and previous is not process:
+        previous.close()
+    _IDLE[key] = process
+
+
+def _key(settings: SimSettings, force_limit_n: float) -> str:
+    return f"{settings.model_dump_json()}|{float(force_limit_n)!r}"
+
+
+def close_idle() -> None:
+    """Stop the render processes left idle (done at exit)."""
+    while _IDLE:
+        _IDLE.popitem()[1].close()
+
+
+#: The render processes left idle by closed rigs, by their world's settings (at most one).
+_IDLE: dict[str, RenderProcess] = {}
+atexit.register(close_idle)
 
 
 class RenderProcess:
@@ -47,10 +86,21 @@ class RenderProcess:
 
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
         """Remember what the process builds its world from: the world's settings and force limit (N)."""
+        self._settings, self._force_limit_n = settings, float(force_limit_n)
         self._scene = (settings.model_dump(), float(force_limit_n))
         self._process: subprocess.Popen[bytes] | None = None
         self._conn: Connection | None = None
         self._pending: RenderRequest | None = None
+
+    @property
+    def scene(self) -> tuple[SimSettings, float]:
+        """The settings and force limit (N) of the world this process renders."""
+        return self._settings, self._force_limit_n
+
+    @property
+    def idle(self) -> bool:
+        """Whether no render is under way (answered or not started): the process can serve another rig."""
+        return self._pending is None
 
     @property
     def pid(self) -> int | None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 from typing import Callable
 
@@ -14,6 +16,7 @@ import pytest
 from forcepool.collector.campaign import physical_object
 from forcepool.datasets.catalog import load_catalog
 from forcepool.protocols.errors import DeviceError, DeviceTimeoutError
+from forcepool.sim import render_process
 from forcepool.sim.rig import SimRig
 
 
@@ -93,15 +96,51 @@ def test_a_render_process_that_does_not_answer_is_a_timeout_and_is_stopped(make_
         os.kill(pid, 0)
 
 
-def test_shutting_the_rig_down_stops_the_render_process(make_rig: Callable[..., SimRig]) -> None:
+def test_a_closed_rig_leaves_its_render_process_to_the_next_rig_and_exit_stops_it(
+    make_rig: Callable[..., SimRig],
+) -> None:
+    render_process.close_idle()
     rig = make_rig(seed=0)
     _grasp_pose(rig, "mustard", 60.0, 0.0)
     rig.camera.begin_capture().result(60.0)
     pid = rig.camera.render_pid
     assert pid is not None
     rig.shutdown()
-    with pytest.raises(ProcessLookupError):
-        os.kill(pid, 0)
     with pytest.raises(DeviceError):
         rig.camera.begin_capture()
     rig.shutdown()  # twice is fine
+    # A catalog run opens a rig per object: the next one with the same settings takes the process over.
+    same = make_rig(seed=1)
+    _grasp_pose(same, "tennis_ball", 60.0, 0.0)
+    assert same.camera.begin_capture().result(60.0).tobytes() == same.camera.capture().tobytes()
+    assert same.camera.render_pid == pid
+    same.shutdown()
+    # A rig of other settings gets a process of its own, and the idle one is stopped when that one is left idle.
+    other = make_rig(seed=0, camera_fov_deg=50.0)
+    _grasp_pose(other, "mustard", 60.0, 0.0)
+    assert other.camera.begin_capture().result(60.0).tobytes() == other.camera.capture().tobytes()
+    other_pid = other.camera.render_pid
+    assert other_pid not in (None, pid)
+    other.shutdown()
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    render_process.close_idle()  # what exit does
+    with pytest.raises(ProcessLookupError):
+        os.kill(other_pid, 0)
+
+
+def test_a_process_that_exits_leaves_no_render_process_behind() -> None:
+    code = """
+from forcepool.collector.campaign import physical_object
+from forcepool.datasets.catalog import load_catalog
+from forcepool.sim.rig import open_sim_rig
+rig = open_sim_rig()
+rig.prepare_trial(physical_object(load_catalog().get("mustard")))
+rig.camera.begin_capture().result(60.0)
+print(rig.camera.render_pid)
+rig.shutdown()
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    pid = int(out.stdout.split()[-1])
+    with pytest.raises(ProcessLookupError):  # stopped and reaped at exit
+        os.kill(pid, 0)
