@@ -228,9 +228,10 @@ class SimCamera(Camera):
     """The wrist camera: a top-down RGB render from above the pads (ER_TINY_RENDERER).
 
     :meth:`capture` renders in this process, with the world's own client. :meth:`begin_capture`, which the control
-    loop uses, sends the scene's pose to the rig's render process (forcepool.sim.render_process, started at the
-    first such capture and stopped by :meth:`shutdown`) and returns at once: the loop goes on while the image is
-    made elsewhere, and it is the same image, byte for byte. With ``off_loop`` False it renders in this process.
+    loop uses, sends the scene's pose to a render process (forcepool.sim.render_process: started at the first such
+    capture, handed back by :meth:`shutdown` to serve this process's next rig) and returns at once: the loop goes
+    on while the image is made elsewhere, and it is the same image, byte for byte. With ``off_loop`` False it
+    renders in this process.
     """
 
     def __init__(self, world: SimWorld, off_loop: bool = True) -> None:

@@ -1,8 +1,9 @@
 """The simulated wrist camera's renders, made in a process of their own so that the control loop never waits on one.
 
 A 640x480 ``getCameraImage`` with ER_TINY_RENDERER costs 60-95 ms of CPU, during which a PyBullet client can do
-nothing else, and it holds the GIL, so a thread would stall the loop just the same. Instead one render process per
-rig (started at the rig's first capture, closed with the rig) holds a PyBullet DIRECT world of its own, built by the
+nothing else, and it holds the GIL, so a thread would stall the loop just the same. Instead a render process
+(started at a rig's first capture; a closed rig leaves it idle for the next rig of the same settings, since a
+catalog run opens a rig per object, and it stops at exit) holds a PyBullet DIRECT world of its own, built by the
 same :class:`~forcepool.sim.world.SimWorld` code from the same settings, so its table, pads and objects have the
 same shapes, colours and poses. A capture sends it the scene's pose at that instant
 (:meth:`SimWorld.scene_pose <forcepool.sim.world.SimWorld.scene_pose>`: the object, the gripper's base pose and joint
