@@ -13,6 +13,7 @@ writes one log per lift) subclasses :class:`TrialRunner` and fills in its hooks,
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Generic, Protocol, TypeVar
 
@@ -31,13 +32,18 @@ from forcepool.collector.machine_io import (
     ZeroTactile,
 )
 from forcepool.collector.trial_machine import ResultT
-from forcepool.drivers.interfaces import Rig
+from forcepool.drivers.interfaces import ImageCapture, Rig
 from forcepool.protocols.errors import DeviceError
 
 _log = logging.getLogger(__name__)
 
 # Gripper and arm state are logged at this rate; the tactile stream at every control step.
 STATE_LOG_PERIOD_S = 0.01
+# A pre-grasp image being made elsewhere (the simulation renders in a process of its own) is looked for every this
+# many steps, without waiting; the run waits for it only as it ends. One not there this many seconds (wall time)
+# after the capture is a DeviceTimeoutError: a fault of the trial while the machine runs, a fault event at the end.
+CAPTURE_POLL_STEPS = 16
+CAPTURE_TIMEOUT_S = 30.0
 
 ResultT_co = TypeVar("ResultT_co", covariant=True)
 
@@ -141,6 +147,10 @@ class TrialRunner:
     #: Whether the runner logs why it stops a run in order (Ctrl-C, a lost log); teleoperation tells the operator
     #: on its own display instead.
     announces_stops: ClassVar[bool] = True
+    #: Whether the pre-grasp image is taken in the loop (Camera.capture) rather than begun there and collected while
+    #: the loop goes on (Camera.begin_capture: written to the log with its capture time when it arrives, at the
+    #: latest when the run ends). A subclass that reads :attr:`image` or swaps the log during the run sets it.
+    captures_in_loop: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -156,6 +166,8 @@ class TrialRunner:
         self.on_step = on_step
         self.display_every = max(1, display_every)
         self.image: np.ndarray | None = None
+        # The image being made, its capture time (rig clock, s) and when to stop waiting for it (time.monotonic, s).
+        self._capture: tuple[ImageCapture, float, float] | None = None
         self.arm_forces_n: dict[str, float] = {}
         self._last: Observation | None = None
         self._fault: str | None = None
@@ -199,6 +211,8 @@ class TrialRunner:
                         machine.request_abort(reason)
                 for command in machine.step(obs):
                     self._execute(command, t_s)
+                if self._capture is not None and step_index % CAPTURE_POLL_STEPS == 0:
+                    self._poll_capture()
                 for event in machine.drain_events():
                     log.event(event.t_s, event.kind, event.text, **event.fields)
                 if after_step is not None:
@@ -214,11 +228,13 @@ class TrialRunner:
                     machine.abandon(last, "stopped at once by a second interrupt")
                     self._log_events(machine)
                     self._after_abandon(last)
+                    self._collect_capture_at_end()
                     return TrialRun(machine.result, self.image, stopped_at_once=True, arm_forces_n=self.arm_forces_n)
                 if self.announces_stops:
                     _log.warning("interrupted: stopping the lift, lowering and opening before exit")
                 abort_requested = True
                 machine.request_abort("interrupted by the operator (Ctrl-C)")
+        self._collect_capture_at_end()
         return TrialRun(machine.result, self.image, arm_forces_n=self.arm_forces_n)
 
     # -- hooks ------------------------------------------------------------------------------------------------------
@@ -298,8 +314,12 @@ class TrialRunner:
             elif isinstance(command, ZeroTactile):
                 rig.tactile.zero()
             elif isinstance(command, CaptureImage):
-                self.image = rig.camera.capture()
-                log.pregrasp_image(t_s, self.image)
+                if self.captures_in_loop:
+                    self.image = rig.camera.capture()
+                    log.pregrasp_image(t_s, self.image)
+                else:
+                    self._capture = (rig.camera.begin_capture(), t_s, time.monotonic() + CAPTURE_TIMEOUT_S)
+                    self._poll_capture()  # a camera that captured synchronously has the image already
             elif isinstance(command, SampleArmForce):
                 force_n = rig.arm.read_vertical_force_n()
                 if force_n is not None:
@@ -310,4 +330,36 @@ class TrialRunner:
             _log.error("%s failed: %s", type(command).__name__, error)
             self._fault = f"{type(command).__name__} failed: {type(error).__name__}: {error}"
 
+    # -- the pre-grasp image made off the loop ----------------------------------------------------------------------
 
+    def _poll_capture(self) -> None:
+        """Collect the image being made if it is there (or its process is gone), or if it is overdue (a timeout)."""
+        assert self._capture is not None
+        capture, _, deadline_s = self._capture
+        if capture.done() or time.monotonic() >= deadline_s:
+            failure = self._collect_capture()
+            if failure is not None:
+                self._fault = failure  # the machine sees it at the next step, as a capture that failed at once
+
+    def _collect_capture(self) -> str | None:
+        """Wait (until CAPTURE_TIMEOUT_S after the capture) for the image being made and log it with its capture
+        time; what went wrong, or None."""
+        assert self._capture is not None
+        capture, t_s, deadline_s = self._capture
+        self._capture = None
+        try:
+            self.image = capture.result(max(0.0, deadline_s - time.monotonic()))
+        except DeviceError as error:
+            _log.error("CaptureImage failed: %s", error)
+            return f"CaptureImage failed: {type(error).__name__}: {error}"
+        self._sink().pregrasp_image(t_s, self.image)
+        return None
+
+    def _collect_capture_at_end(self) -> None:
+        """Collect an image still being made as the run ends; a failure then is an event in the run's log (the
+        machine has ended, so it can no longer become a fault) and the run has no image."""
+        if self._capture is None:
+            return
+        failure = self._collect_capture()
+        if failure is not None:
+            self._sink().event(self.rig.clock.now_s(), "fault", failure)
