@@ -20,6 +20,7 @@ process.
 from __future__ import annotations
 
 import atexit
+import logging
 import socket
 import subprocess
 import sys
@@ -34,6 +35,8 @@ from forcepool.sim.settings import SimSettings
 from forcepool.sim.world import ScenePose, SimWorld
 
 __all__ = ["RenderProcess", "RenderRequest", "acquire", "close_idle", "release"]
+
+_log = logging.getLogger(__name__)
 
 _IMAGE, _ERROR = "image", "error"
 # How long closing waits for the process to leave after its socket is closed (it may be finishing a render).
@@ -226,8 +229,8 @@ class RenderRequest(ImageCapture):
         """Take in the answer and drop it, so that the process can take the next request."""
         try:
             self.result(_CLOSE_WAIT_S)
-        except DeviceError:
-            pass
+        except DeviceError as error:
+            _log.warning("an earlier render, never collected, failed: %s", error)
 
 
 def _serve(conn: Connection) -> None:
