@@ -205,18 +205,17 @@ def main() -> None:
     print(f"campaign in process:            {in_process_s:6.2f} s CPU,  real-time factor "
           f"{protocol_s / in_process_s:5.1f}x, {in_process_s * us:5.1f} us/step")
     print(f"  of which stepSimulation:      {stepping_s:6.2f} s, {stepping_s * us:5.1f} us/step")
-    print(f"stack overhead (campaign / its stepSimulation): {in_process_s / stepping_s:4.2f}x  (aim <= 1.5x)")
+    # The load of a shared machine swings CPU per step by a quarter from run to run; the ratio to the same run's
+    # own stepSimulation time cancels most of that, so the overheads are the median of the runs' ratios.
+    print(f"stack overhead (campaign / its stepSimulation): {off_loop_overhead:4.2f}x  (aim <= 1.5x; the pre-grasp"
+          f" images rendered off the loop, the default); the captures {off_loop_capturing_s:5.3f} s"
+          f" ({off_loop_capturing_s / in_process_s:4.1%}), the render process {render_process_s:5.3f} s CPU,"
+          " start-up included")
+    print(f"  with the renders in the loop: {in_loop_overhead:4.2f}x ({in_loop_s:6.2f} s CPU); the captures"
+          f" {in_loop_capturing_s:5.3f} s ({in_loop_capturing_s / in_loop_s:4.1%}), of which getCameraImage"
+          f" {in_loop_rendering_s:5.3f} s")
     print(f"bare stepSimulation at rest:    {at_rest_s:6.2f} s, {at_rest_s * us:5.1f} us/step "
           f"(campaign / this: {in_process_s / at_rest_s:4.2f}x)")
-    # The load of a shared machine swings CPU per step by a quarter from run to run; the ratio to the same run's
-    # own stepSimulation time cancels most of that, so the two ways compare through it.
-    print(f"pre-grasp renders in the loop:  {in_loop_s:6.2f} s CPU, {in_loop_overhead:4.2f}x its stepSimulation;"
-          f" the captures {in_loop_capturing_s:5.3f} s ({in_loop_capturing_s / in_loop_s:4.1%}), of which"
-          f" getCameraImage {in_loop_rendering_s:5.3f} s")
-    print(f"  off the loop (the default):   {in_process_s:6.2f} s CPU, {off_loop_overhead:4.2f}x its stepSimulation;"
-          f" the captures {off_loop_capturing_s:5.3f} s ({off_loop_capturing_s / in_process_s:4.1%}); the render"
-          f" process {render_process_s:5.3f} s CPU, start-up included")
-
 
 if __name__ == "__main__":
     main()
