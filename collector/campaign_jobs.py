@@ -1,6 +1,6 @@
 """Objects measured in parallel: long-lived job processes, each measuring one object at a time on a rig of its own.
 
-Each job is a child process of forcepool.collector.child_process, as the log worker is: it imports the simulation
+Each job is a child process of forcepool.drivers.child_process, as the log worker is: it imports the simulation
 and starts its log worker once, then measures every object it is sent
 (:func:`forcepool.collector.catalog_campaign.measure_object`), so a catalog pays the start-up once per job, not once
 per object. Every job commits its sessions to the same pool; the pool's lock and atomic commits
@@ -34,12 +34,12 @@ from forcepool.collector.catalog_campaign import (
     measure_object,
     next_to_measure,
 )
-from forcepool.collector.child_process import start_child
 from forcepool.collector.interrupts import OperatorInterrupt, StopSignalScope
 from forcepool.collector.log_format import configure_cli_logging
 from forcepool.collector.log_worker import LogWorker
 from forcepool.datasets.catalog import CatalogObject
 from forcepool.datasets.pool import Pool
+from forcepool.drivers.child_process import start_child
 from forcepool.protocols.errors import PoolError
 
 __all__ = ["JobProcess", "measure_in_jobs"]

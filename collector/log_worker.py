@@ -24,8 +24,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from forcepool.collector.child_process import start_child
 from forcepool.collector.live_view import LiveAddress
+from forcepool.drivers.child_process import start_child
 from forcepool.protocols.errors import ConfigurationError, PoolError
 
 _log = logging.getLogger(__name__)
@@ -104,7 +104,7 @@ def _serve(conn: Connection, live: LiveAddress | None = None) -> None:
 class LogWorker:
     """One worker process for the trial logs of a campaign. A context manager; leaving it stops the worker.
 
-    The worker is a child process of forcepool.collector.child_process, talking over a socket pair.
+    The worker is a child process of forcepool.drivers.child_process, talking over a socket pair.
     """
 
     def __init__(self, live: LiveAddress | None = None) -> None:

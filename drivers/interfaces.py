@@ -175,27 +175,35 @@ class TactileSensor(Device):
         """The latest sample. Raises a DeviceError when the stream has stalled rather than serve stale data."""
 
 
-class ImageCapture:
-    """A capture under way, as :meth:`Camera.begin_capture` returns it: the image now or later.
+class ImageCapture(abc.ABC):
+    """A capture under way, as :meth:`Camera.begin_capture` returns it: the image now or later (the simulation
+    renders in a process of its own; a hardware camera's is a :class:`CapturedImage`, taken already)."""
 
-    This base holds an image already taken (a hardware camera's, captured synchronously); a backend that takes
-    its images elsewhere (the simulation renders in a process of its own) subclasses it and overrides :meth:`done`
-    and :meth:`result`.
-    """
+    @abc.abstractmethod
+    def done(self) -> bool:
+        """Whether :meth:`result` would return (or raise) without waiting."""
+
+    @abc.abstractmethod
+    def result(self, timeout_s: float) -> np.ndarray:
+        """The (height, width, 3) uint8 RGB image, waiting up to ``timeout_s`` seconds for it.
+
+        Raises DeviceTimeoutError when it is not there in time, DeviceError when the capture failed.
+        """
+
+
+class CapturedImage(ImageCapture):
+    """The capture of an image taken already, synchronously."""
 
     def __init__(self, image: np.ndarray) -> None:
         """Hold ``image``, a (height, width, 3) uint8 RGB array already captured."""
         self._image = image
 
     def done(self) -> bool:
-        """Whether :meth:`result` would return (or raise) without waiting."""
+        """Always: the image is here."""
         return True
 
     def result(self, timeout_s: float) -> np.ndarray:
-        """The (height, width, 3) uint8 RGB image, waiting up to ``timeout_s`` seconds for it.
-
-        Raises DeviceTimeoutError when it is not there in time, DeviceError when the capture failed.
-        """
+        """The image, at once."""
         return self._image
 
 
@@ -213,7 +221,7 @@ class Camera(Device):
         by default (a hardware camera) the image is captured here, synchronously, as :meth:`capture` does.
         Raises what :meth:`capture` raises when the capture cannot start.
         """
-        return ImageCapture(self.capture())
+        return CapturedImage(self.capture())
 
 
 class Arm(Device):

@@ -11,8 +11,8 @@ positions, the object's pose); the process shows that pose, renders, and sends t
 The image is the one the in-loop render gives for the same scene, byte for byte; on the simulation a render does
 not advance simulated time, so where it is made changes no force.
 
-The child is ``python -m forcepool.sim.render_process <fd>``, joined by a socket pair and in a session of its own
-(the pattern of forcepool.collector.child_process, which sim may not import). A process that died, failed or did not
+The child is ``python -m forcepool.sim.render_process <fd>``, started by forcepool.drivers.child_process like the
+collector's helper processes (joined by a socket pair, in a session of its own). A process that died, failed or did not
 answer in time is a DeviceError (DeviceTimeoutError) for that capture, never a hang; the next capture starts a new
 process.
 """
@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import atexit
 import logging
-import socket
 import subprocess
 import sys
 from multiprocessing.connection import Connection
@@ -29,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from forcepool.drivers.child_process import start_child
 from forcepool.drivers.interfaces import ImageCapture
 from forcepool.protocols.errors import DeviceError, DeviceTimeoutError
 from forcepool.sim.settings import SimSettings
@@ -128,18 +128,7 @@ class RenderProcess:
         return self._pending
 
     def _start(self) -> None:
-        parent_socket, child_socket = socket.socketpair()
-        try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", __name__, str(child_socket.fileno())],
-                pass_fds=(child_socket.fileno(),), stdin=subprocess.DEVNULL, start_new_session=True,
-            )
-        except OSError as error:
-            parent_socket.close()
-            raise DeviceError(f"cannot start the render process: {error}") from None
-        finally:
-            child_socket.close()
-        self._conn = Connection(parent_socket.detach())
+        self._process, self._conn = start_child(__name__, [], "the render process", error=DeviceError)
         self._conn.send(self._scene)
 
     def _answer(self, request: RenderRequest, timeout_s: float) -> np.ndarray:
@@ -202,7 +191,6 @@ class RenderRequest(ImageCapture):
 
     def __init__(self, process: RenderProcess) -> None:
         """The answer to the request just sent to ``process``."""
-        super().__init__(np.zeros((0, 0, 3), dtype=np.uint8))
         self._owner = process
         self._outcome: np.ndarray | DeviceError | None = None
 
