@@ -115,7 +115,7 @@ ResultT = TypeVar("ResultT")
 
 
 def _no_handler(machine: Any, obs: Observation, dt_s: float) -> None:
-    """The handler of a state that has none (DONE: a machine that is done is not stepped)."""
+    """The handler of DONE, which has none: a machine that is done is not stepped."""
 
 
 class MeasurementMachine(Generic[ResultT]):
@@ -289,9 +289,9 @@ class MeasurementMachine(Generic[ResultT]):
         previous = self.state
         self.state = state
         self._t_state_s = obs.t_s
-        self._handler = self._handlers.get(state, _no_handler)
-        self._state_timeout_s = self._timeout_s(state)
         self._done = state is self.states.DONE
+        self._handler = _no_handler if self._done else self._handlers[state]  # a state without one is a bug: loud
+        self._state_timeout_s = self._timeout_s(state)
         self._event(
             obs, "transition", f"{previous.value if previous else 'start'} -> {state.value}",
             state_from=previous.value if previous else None, state_to=state.value,

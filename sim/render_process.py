@@ -91,7 +91,6 @@ class RenderProcess:
     def __init__(self, settings: SimSettings, force_limit_n: float) -> None:
         """Remember what the process builds its world from: the world's settings and force limit (N)."""
         self._settings, self._force_limit_n = settings, float(force_limit_n)
-        self._scene = (settings.model_dump(), float(force_limit_n))
         self._process: subprocess.Popen[bytes] | None = None
         self._conn: Connection | None = None
         self._pending: RenderRequest | None = None
@@ -129,7 +128,7 @@ class RenderProcess:
 
     def _start(self) -> None:
         self._process, self._conn = start_child(__name__, [], "the render process", error=DeviceError)
-        self._conn.send(self._scene)
+        self._conn.send((self._settings.model_dump(), self._force_limit_n))  # what the child builds its world of
 
     def _answer(self, request: RenderRequest, timeout_s: float) -> np.ndarray:
         """The answer to ``request`` (the one pending), waiting up to ``timeout_s`` s; see RenderRequest.result."""
